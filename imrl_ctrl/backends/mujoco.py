@@ -1,0 +1,156 @@
+"""MuJoCo backend: the simulated UR3e behind the Backend protocol, and its observation source.
+
+Time is the world's: ``SimClock(world)`` steps physics when the executor sleeps, so a setpoint
+commanded at one tick acts until the next (as on a real servo). Physics may step at the servo
+period or at a divisor of the servo rate (a physics step of 2 or 4 ms with a 2 ms servo).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Self
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.base import BackendError
+from imrl_ctrl.sim.cameras import CAMERAS, Cameras
+from imrl_ctrl.sim.privileged import SimPrivileged
+from imrl_ctrl.sim.scene import World
+from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Frames, Observation, RobotState, Setpoint, frozen_array
+
+
+class MujocoBackend:
+    def __init__(self, world: World, servo_period_s: float) -> None:
+        ratio = servo_period_s / world.dt
+        if abs(ratio - round(ratio)) > 1e-6 and abs(1 / ratio - round(1 / ratio)) > 1e-6:
+            raise BackendError(
+                f"physics step {world.dt} s must divide the servo period {servo_period_s} s or be a multiple of it"
+            )
+        self.world = world
+        self.info = BackendInfo("mujoco", 6, JOINT_NAMES, servo_period_s)
+        self.stopped_reason: str | None = None
+        self.protective_stop = False
+        self.commands = 0
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop("backend closed")
+
+    def read_state(self) -> RobotState:
+        d = self.world.data
+        r = self.world.robot
+        return RobotState(
+            t=float(d.time), q=frozen_array(r.q(d)), dq=frozen_array(r.dq(d)),
+            protective_stop=self.protective_stop, fault=self.stopped_reason,
+        )
+
+    def command(self, sp: Setpoint) -> Setpoint:
+        if self.stopped_reason is not None or self.protective_stop:
+            return Setpoint.hold(sp.t, self.world.robot.q(self.world.data))
+        if not (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.dq))):
+            raise BackendError("refusing a non-finite setpoint")
+        self.world.robot.set_servo(self.world.data, np.asarray(sp.q), np.asarray(sp.dq))
+        self.commands += 1
+        return sp
+
+    def stop(self, reason: str) -> None:
+        """Hold the measured position at zero velocity (idempotent; the first reason is kept)."""
+        if self.stopped_reason is None:
+            self.stopped_reason = reason
+        d, r = self.world.data, self.world.robot
+        r.set_servo(d, r.q(d), np.zeros(6))
+
+    def trigger_protective_stop(self) -> None:
+        """Simulate a UR protective stop: the robot halts and ignores setpoints until cleared."""
+        self.protective_stop = True
+        d, r = self.world.data, self.world.robot
+        r.set_servo(d, r.q(d), np.zeros(6))
+
+    def clear_protective_stop(self) -> None:
+        self.protective_stop = False
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A copy of the simulator state taken in the servo loop (cheap), observed in any thread."""
+
+    t: float
+    qpos: NDArray[np.float64]
+    qvel: NDArray[np.float64]
+    active: NDArray[np.bool_]
+
+
+class SimObserver:
+    """Builds Observations from snapshots: joint history, camera frames (when asked for) and
+    the privileged ground truth. Renders from its own MjData, with one renderer per thread."""
+
+    def __init__(self, world: World, k: int = 1, frames: bool = False, size: int = 128) -> None:
+        if k < 1:
+            raise ValueError(f"frame/joint history k must be >= 1, got {k}")
+        self.world = world
+        self.k = k
+        self.frames = frames
+        self.size = size
+        self._data = mujoco.MjData(world.model)
+        self._local = threading.local()
+        self._q_hist: list[NDArray[np.float64]] = []
+        self._wrist_hist: list[NDArray[np.uint8]] = []
+        self._t_hist: list[float] = []
+
+    def reset(self) -> None:
+        self._q_hist.clear()
+        self._wrist_hist.clear()
+        self._t_hist.clear()
+
+    def capture(self) -> Snapshot:
+        d = self.world.data
+        return Snapshot(float(d.time), d.qpos.copy(), d.qvel.copy(), self.world.active.copy())
+
+    def _cameras(self) -> Cameras:
+        cams: Cameras | None = getattr(self._local, "cams", None)
+        if cams is None:
+            cams = Cameras(self.world.model, self.size)
+            self._local.cams = cams
+        return cams
+
+    def render(self, snap: Snapshot) -> dict[str, NDArray[np.uint8]]:
+        d = self._data
+        d.qpos[:] = snap.qpos
+        d.qvel[:] = snap.qvel
+        mujoco.mj_forward(self.world.model, d)
+        cams = self._cameras()
+        return {c: cams.render(d, c) for c in CAMERAS}
+
+    def observe(self, snap: Snapshot) -> Observation:
+        w = self.world
+        q = snap.qpos[w.robot.qadr].copy()
+        self._q_hist = ([*self._q_hist, q])[-self.k :]
+        q_hist = np.stack([self._q_hist[0]] * (self.k - len(self._q_hist)) + self._q_hist)
+        frames = None
+        if self.frames:
+            imgs = self.render(snap)
+            self._wrist_hist = ([*self._wrist_hist, imgs["wrist_cam"]])[-self.k :]
+            self._t_hist = ([*self._t_hist, snap.t])[-self.k :]
+            pad = self.k - len(self._wrist_hist)
+            frames = Frames(
+                wrist=frozen_array(np.stack([self._wrist_hist[0]] * pad + self._wrist_hist), dtype=np.uint8),
+                env=frozen_array(imgs["env_cam"], dtype=np.uint8),
+                t=frozen_array([self._t_hist[0]] * pad + self._t_hist),
+            )
+        pos = snap.qpos[w.particle_qpos_index].reshape(-1, 3)[snap.active]
+        priv = SimPrivileged(
+            t=snap.t, particles_m=pos, radii_m=w.particles.radii_m[snap.active], bowl=w.bowl,
+            bowl_origin_m=w.bowl_origin_m, food=w.scene.food,
+        )
+        return Observation(
+            t=snap.t, q=frozen_array(q), dq=frozen_array(snap.qvel[w.robot.vadr]), q_history=frozen_array(q_hist),
+            frames=frames, privileged=priv,
+        )

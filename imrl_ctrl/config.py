@@ -1,0 +1,300 @@
+"""Pydantic models of every config file, and the loader that resolves names to files.
+
+Every model forbids unknown keys: a typo is an error that names the key and the valid ones.
+YAML files are data only (no code, no ``_target_``). Variants are a ``kind:`` field.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+CONFIG_ROOT = Path(__file__).resolve().parent.parent / "configs"
+
+Rgba = tuple[float, float, float, float]
+Property = Literal["granular", "liquid", "semi_solid", "mixture"]
+
+
+class ConfigError(ValueError):
+    """A config file or argument is wrong; the message says what and how to fix it."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_rgba(v: Rgba) -> Rgba:
+    if not all(0.0 <= c <= 1.0 for c in v):
+        raise ValueError(f"every RGBA component must lie in [0, 1], got {v}")
+    return v
+
+
+class BowlConfig(_Strict):
+    """A bowl (``configs/bowls/NAME.yaml``). Field names are fixed: other tools write them.
+
+    For ``square``, ``inner_diameter_m`` is the inner side length. ``color_rgba`` alpha < 1 is
+    a transparent bowl.
+    """
+
+    name: str
+    shape: Literal["circular", "square"]
+    inner_diameter_m: float = Field(gt=0.04, lt=0.40)
+    depth_m: float = Field(gt=0.01, lt=0.20)
+    wall_thickness_m: float = Field(gt=0.001, lt=0.03)
+    color_rgba: Rgba
+
+    _rgba = field_validator("color_rgba")(_check_rgba)
+
+    @property
+    def inner_radius_m(self) -> float:
+        """Inner radius (circular) or inner half side (square) [m]."""
+        return self.inner_diameter_m / 2.0
+
+    @property
+    def volume_m3(self) -> float:
+        """Inner volume up to the rim [m^3] (flat bottom, straight walls)."""
+        if self.shape == "circular":
+            return math.pi * self.inner_radius_m**2 * self.depth_m
+        return self.inner_diameter_m**2 * self.depth_m
+
+
+class SolidPhase(_Strict):
+    """Solid pieces of a mixture (e.g. vegetables in a soup)."""
+
+    fraction: float = Field(gt=0.0, lt=1.0, description="share of the particles that are solid")
+    particle_radius_m: float = Field(gt=0.002, lt=0.02)
+    color_rgba: Rgba = (0.85, 0.55, 0.2, 1.0)
+    density_kg_m3: float = Field(default=1100.0, gt=0)
+    friction: float = Field(default=0.8, ge=0)
+
+    _rgba = field_validator("color_rgba")(_check_rgba)
+
+
+# Defaults per physical property; each is documented in configs/foods/README.md.
+_FRICTION_DEFAULT: dict[str, float] = {
+    "granular": 0.8,  # dry cereal / beans on ceramic: mu ~ 0.5-1.0
+    "liquid": 0.0,  # frictionless spheres stand in for an inviscid liquid
+    "semi_solid": 0.6,
+    "mixture": 0.0,  # the liquid phase; solids carry their own friction
+}
+_COHESION_DEFAULT: dict[str, float] = {
+    "granular": 0.0,
+    "liquid": 0.0,
+    "semi_solid": 1.0,  # cohesive particles: MuJoCo soft bodies could not be scooped
+    "mixture": 0.0,
+}
+_DENSITY_DEFAULT: dict[str, float] = {
+    "granular": 600.0,
+    "liquid": 1000.0,
+    "semi_solid": 1050.0,
+    "mixture": 1000.0,
+}
+
+
+class FoodConfig(_Strict):
+    """A food (``configs/foods/NAME.yaml``), simulated as particles with 3 slide joints.
+
+    Only ``name``, ``food_type``, ``property``, ``color_rgba`` and ``particle_radius_m`` are
+    required; every physics field has a default (``None`` = the default for the property).
+    """
+
+    name: str
+    food_type: str
+    property: Property
+    color_rgba: Rgba
+    particle_radius_m: float = Field(gt=0.002, lt=0.02)
+    density_kg_m3: float | None = Field(default=None, gt=0)
+    friction: float | None = Field(default=None, ge=0, le=3.0)
+    cohesion: float | None = Field(
+        default=None,
+        ge=0,
+        description="attraction between neighbouring particles, in multiples of a particle's weight",
+    )
+    cohesion_range: float = Field(
+        default=1.3, gt=1.0, le=3.0, description="centre distance, in particle diameters, within which cohesion acts"
+    )
+    restitution_damping: float = Field(default=1.0, gt=0, description="MuJoCo solref damping ratio")
+    joint_damping: float = Field(default=0.0, ge=0, description="viscous damping per slide joint [N s/m]")
+    solids: SolidPhase | None = None
+
+    _rgba = field_validator("color_rgba")(_check_rgba)
+
+    @model_validator(mode="after")
+    def _mixture_has_solids(self) -> FoodConfig:
+        if self.property == "mixture" and self.solids is None:
+            raise ValueError("a food with property 'mixture' needs a 'solids:' section (fraction, particle_radius_m)")
+        if self.property != "mixture" and self.solids is not None:
+            raise ValueError(f"'solids:' is only for property 'mixture', not {self.property!r}")
+        return self
+
+    @property
+    def friction_resolved(self) -> float:
+        return _FRICTION_DEFAULT[self.property] if self.friction is None else self.friction
+
+    @property
+    def cohesion_resolved(self) -> float:
+        return _COHESION_DEFAULT[self.property] if self.cohesion is None else self.cohesion
+
+    @property
+    def density_resolved(self) -> float:
+        return _DENSITY_DEFAULT[self.property] if self.density_kg_m3 is None else self.density_kg_m3
+
+
+class MetricsConfig(_Strict):
+    """Thresholds that turn a scoop into success / spillage / collision (configs/run/*.yaml)."""
+
+    min_amount_particles: int = Field(
+        default=2, ge=1, description="fewest particles resting in the spoon for a scoop to count as success"
+    )
+    spill_min_particles: int = Field(
+        default=1, ge=1, description="particles that newly left the bowl (and are not in the spoon) to count as spillage"
+    )
+    spoon_bowl_force_n: float = Field(
+        default=15.0, gt=0, description="spoon-bowl normal force above which the scoop counts as a collision"
+    )
+    hold_s: float = Field(default=1.0, gt=0, description="hold after the lift before the spoon is read [s]")
+
+
+class SimConfig(_Strict):
+    """Physics settings (configs/run/*.yaml ``sim:``). Defaults from the measured facts in DESIGN.md."""
+
+    physics_dt_s: float = Field(default=0.002, gt=0, le=0.01)
+    settle_s: float = Field(default=0.4, ge=0, description="food settles this long before the first scoop [s]")
+    render_size_px: int = Field(default=128, ge=32, le=1024)
+    bowl_position_m: tuple[float, float] = (0.15, -0.30)
+    table_height_m: float = Field(default=0.0, description="table top z in the UR base frame [m]")
+
+
+class ExecutorConfig(_Strict):
+    servo_hz: float = Field(default=500.0, gt=0, le=2000, description="UR e-Series servo rate")
+    policy_hz: float = Field(default=10.0, gt=0, le=100)
+    max_target_age_s: float = Field(default=0.3, gt=0, description="older targets are rejected")
+    late_tick_fault_count: int = Field(default=50, ge=1, description="missed deadlines in a row that fault the run")
+
+
+class RunConfig(_Strict):
+    """A whole ``imrl-run`` (configs/run/default.yaml); CLI flags override its fields."""
+
+    backend: Literal["sim"] = "sim"
+    policy: str = "expert"
+    bowl: str = "white_circular"
+    food: str = "cereal"
+    fill_fraction: float = Field(default=0.5, gt=0.0, le=0.9)
+    scoops: int = Field(default=3, ge=1, le=1000)
+    seed: int = 0
+    realtime: bool = False
+    robot: str = "ur3e"
+    scoop_timeout_s: float = Field(default=12.0, gt=0)
+    sim: SimConfig = SimConfig()
+    executor: ExecutorConfig = ExecutorConfig()
+    metrics: MetricsConfig = MetricsConfig()
+
+
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+class RobotConfig(_Strict):
+    """A robot (configs/robot/*.yaml): joint limits over the 6 joints and the IK seed of its home."""
+
+    name: str
+    joint_names: tuple[str, str, str, str, str, str]
+    position_min_rad: Vec6
+    position_max_rad: Vec6
+    velocity_max_rad_s: Vec6
+    acceleration_max_rad_s2: Vec6
+    home_seed_q_rad: Vec6 = Field(description="the home pose is the IK solution closest to this [rad]")
+    home_height_above_rim_m: float = Field(default=0.10, gt=0.0)
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def _format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        if e["type"] == "extra_forbidden":
+            parent: Any = model
+            for part in e["loc"][:-1]:
+                field = parent.model_fields.get(str(part)) if isinstance(parent, type) else None
+                ann = getattr(field, "annotation", None)
+                parent = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+            valid = sorted(parent.model_fields) if isinstance(parent, type) else []
+            lines.append(f"unknown key {loc!r}; valid keys: {', '.join(valid)}")
+        else:
+            lines.append(f"{loc}: {e['msg']}")
+    return f"{source}: " + "; ".join(lines)
+
+
+def parse_model(model: type[M], data: Any, source: str) -> M:
+    """Validate ``data`` against ``model``; raise ConfigError with a message naming each bad key."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of keys to values, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_validation_error(err, model, source)) from None
+
+
+def load_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(f"cannot read {path}: {err.strerror}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}{where}: not valid YAML ({getattr(err, 'problem', err)})") from None
+
+
+def available(kind: str) -> list[str]:
+    """Names of the shipped configs of a kind (``bowls``, ``foods``, ``robot``, ``run``)."""
+    return sorted(p.stem for p in (CONFIG_ROOT / kind).glob("*.yaml"))
+
+
+def resolve_path(kind: str, name_or_path: str) -> Path:
+    """A shipped config name (``white_circular``) or a path to a YAML file."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"{kind} file {name_or_path!r} does not exist")
+        return p
+    shipped = CONFIG_ROOT / kind / f"{name_or_path}.yaml"
+    if not shipped.is_file():
+        raise ConfigError(
+            f"unknown {kind[:-1] if kind.endswith('s') else kind} {name_or_path!r}; "
+            f"valid names: {', '.join(available(kind))} (or a path to a .yaml file)"
+        )
+    return shipped
+
+
+def load(model: type[M], kind: str, name_or_path: str) -> M:
+    path = resolve_path(kind, name_or_path)
+    return parse_model(model, load_yaml(path), str(path))
+
+
+def load_bowl(name_or_path: str) -> BowlConfig:
+    return load(BowlConfig, "bowls", name_or_path)
+
+
+def load_food(name_or_path: str) -> FoodConfig:
+    return load(FoodConfig, "foods", name_or_path)
+
+
+def load_robot(name_or_path: str = "ur3e") -> RobotConfig:
+    return load(RobotConfig, "robot", name_or_path)
+
+
+def load_run(name_or_path: str = "default", overrides: dict[str, Any] | None = None) -> RunConfig:
+    path = resolve_path("run", name_or_path)
+    data = load_yaml(path) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of keys to values")
+    data = {**data, **(overrides or {})}
+    return parse_model(RunConfig, data, str(path))

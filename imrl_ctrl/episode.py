@@ -1,0 +1,170 @@
+"""A scooping run: build the world, run N sequential scoops through the executor, score each.
+
+Between scoops the food the spoon carried is taken out of the world (the person ate it); the
+bowl is not refilled, so the run's AFS is the paper's amount of food scooped.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver
+from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
+from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
+from imrl_ctrl.executor import Executor, Policy, State
+from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.sim.expert import tip_pose
+from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
+from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
+from imrl_ctrl.sim.scene import SceneSpec, World
+from imrl_ctrl.telemetry import Telemetry
+from safety.limits import JointLimits
+from safety.pipeline import MinimalPipeline
+
+
+class RealtimeSimClock:
+    """Sim physics paced to the wall clock: ``sleep_until(t)`` steps the world to sim time t, then
+    waits until wall time t. ``now()`` is wall time since start, so lateness is real lateness."""
+
+    def __init__(self, world: World) -> None:
+        self._sim = SimClock(world)
+        self._wall = MonotonicClock()
+        self._offset = world.time
+
+    def now(self) -> float:
+        return self._wall.now() + self._offset
+
+    def sleep_until(self, t: float) -> None:
+        self._sim.sleep_until(t)
+        self._wall.sleep_until(t - self._offset)
+
+
+def limits_from(robot: RobotConfig) -> JointLimits:
+    return JointLimits.make(
+        robot.position_min_rad, robot.position_max_rad, robot.velocity_max_rad_s, robot.acceleration_max_rad_s2
+    )
+
+
+def home_q(world: World, robot: RobotConfig, heading_offset_deg: float = 45.0) -> NDArray[np.float64]:
+    """Home: spoon tip above the bowl centre, dish level-ish (tipped up 5 deg), pointing along the
+    expert's scoop heading; the IK solution closest to the robot config's seed."""
+    o = world.bowl_origin_m
+    a = np.arctan2(o[1], o[0]) + np.deg2rad(heading_offset_deg)
+    u = np.array([np.cos(a), np.sin(a), 0.0])
+    p = o + np.array([0.0, 0.0, world.bowl.rim_height_m + robot.home_height_above_rim_m]) - 0.02 * u
+    return ik_closest(tip_pose(p, u, np.deg2rad(-5.0)), T_TOOL0_TIP, np.array(robot.home_seed_q_rad))
+
+
+@dataclass
+class RunResult:
+    scoops: list[ScoopResult]
+    metrics: RunMetrics | None
+    executor_state: str
+    fault: str | None
+    loop: dict[str, Any]
+    sim_seconds: float
+    wall_seconds: float
+    particles: int
+    contact_sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = field(default_factory=list)
+
+
+def loop_stats(loop: RateLoop | None, telemetry: Telemetry, inference_s: list[float]) -> dict[str, Any]:
+    late = telemetry.column("lateness") * 1e3
+    pol = np.array(inference_s) * 1e3
+    stats: dict[str, Any] = {
+        "ticks": telemetry.ticks,
+        "missed_deadlines": loop.missed if loop else 0,
+        "late_ticks": loop.late_ticks if loop else 0,
+        "telemetry_dropped": telemetry.dropped,
+    }
+    for name, arr in (("lateness_ms", late), ("policy_act_ms", pol)):
+        if arr.size:
+            stats[name] = {
+                "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max())
+            }
+    return stats
+
+
+def run_scoops(
+    cfg: RunConfig,
+    bowl: BowlConfig,
+    food: FoodConfig,
+    robot: RobotConfig,
+    policy: Policy,
+    telemetry: Telemetry,
+    *,
+    frames: bool = True,
+    on_scoop: Callable[[ScoopResult, float], None] | None = None,
+) -> RunResult:
+    """Run ``cfg.scoops`` sequential scoops and score each. ``frames`` renders a contact sheet
+    (skipped in realtime mode, where rendering in the servo thread would make ticks late)."""
+    wall0 = time.perf_counter()
+    world = World(SceneSpec(bowl, food, cfg.fill_fraction, cfg.seed, cfg.sim))
+    world.robot.teleport(world.data, home_q(world, robot))
+    world.settle(cfg.sim.settle_s)
+    ex_cfg = cfg.executor
+    backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)
+    clock: Clock = RealtimeSimClock(world) if cfg.realtime else SimClock(world)
+    observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px)
+    pipeline = MinimalPipeline(limits_from(robot), 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz, ex_cfg.max_target_age_s)
+    ex = Executor(backend, policy, observer, pipeline, clock, ex_cfg, telemetry, realtime=cfg.realtime)
+    results: list[ScoopResult] = []
+    sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
+    render = frames and not cfg.realtime
+    sim0 = world.time
+    with backend:
+        ex.start()
+        for i in range(cfg.scoops):
+            pos0 = world.particle_positions()
+            outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
+            world.contact_log.reset()
+            policy.reset(seed=cfg.seed * 10_000 + i)
+            ex.new_segment()
+            t_start = world.time
+            seen: set[str] = set()
+
+            def done(target: Any, i: int = i, seen: set[str] = seen) -> bool:
+                if target is None:
+                    return False
+                if render and target.phase in ("drag", "lift") and target.phase not in seen:
+                    seen.add(target.phase)
+                    sheet.append((f"scoop {i + 1} {target.phase}", observer.render(observer.capture())))
+                return bool(target.done)
+
+            seg = ex.run_until(done, cfg.scoop_timeout_s)
+            completed = seg.reason == "done"
+            if seg.reason != "fault":
+                ex.run_until(lambda _t: False, cfg.metrics.hold_s)
+            pos, vel = world.particle_positions(), world.particle_velocities()
+            dish_p, dish_R = world.dish_pose()
+            scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & world.active
+            outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
+            log = world.contact_log
+            res = score_scoop(
+                i, scooped=scooped, outside_bowl=outside, outside_before=outside0,
+                volume_each_m3=world.particles.volume_each_m3, bowl_volume_m3=world.bowl.volume_m3,
+                max_spoon_bowl_force_n=log.max_spoon_bowl_force_n, arm_contact=log.arm_contact, cfg=cfg.metrics,
+                duration_s=world.time - t_start, policy_phase=seg.last_target.phase if seg.last_target else "",
+                completed=completed,
+            )
+            results.append(res)
+            telemetry.event(world.time, "scoop", **res.as_dict())
+            if render:
+                sheet.append((f"scoop {i + 1} held: {res.scooped_count} in spoon", observer.render(observer.capture())))
+            world.remove_particles(scooped)
+            if on_scoop is not None:
+                on_scoop(res, world.time - sim0)
+            if ex.state is not State.RUNNING:
+                break
+        ex.stop()
+    return RunResult(
+        scoops=results, metrics=summarize(results) if results else None, executor_state=ex.state.value,
+        fault=ex.fault, loop=loop_stats(ex.loop, telemetry, ex.inference_s), sim_seconds=world.time - sim0,
+        wall_seconds=time.perf_counter() - wall0, particles=world.particle_count, contact_sheet=sheet,
+    )

@@ -1,0 +1,297 @@
+"""Scripted demonstrator: a privileged policy that scoops like a careful teleoperator.
+
+It reads the simulator's ground truth (``Observation.privileged``), never the images:
+
+1. Food mask: the particles, seen from above, rasterised on a grid over the bowl (2 mm cells),
+   with the food surface height per cell.
+2. Scoop point: the paper's interior-point search with local density and a boundary margin
+   (``policies.geometry.scoop_point``), restricted to where the spoon fits inside the wall.
+3. Path of the spoon tip, planned once per scoop: approach above the entry point, descend tip
+   first into the food, drag through it while the dish levels out, scoop up, lift, hold. The
+   depth follows the local food surface, so the spoon goes deeper as the bowl empties.
+4. Motion adapts to the physical property: liquids enter shallower and are lifted slower and
+   level; semi-solids enter steeper to cut the cohesive mass; granular food is dragged fastest.
+5. Each policy tick outputs the joint target that reaches the pose planned one policy period
+   ahead, by UR3e closed-form IK (closest solution to the previous target).
+
+Seeded variability (entry offset, depth, pitch, direction, timing) makes the demonstrations
+differ like a teleoperator's do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.sim.bowls import BowlGeometry
+from imrl_ctrl.sim.privileged import SimPrivileged
+from imrl_ctrl.sim.robot import T_TOOL0_DISH, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
+from imrl_ctrl.types import JointTarget, Observation, frozen_array
+from policies.geometry import EmptyMaskError, scoop_point
+
+GRID_M = 0.002  # food mask cell size [m]
+DISH_LEN_M = 0.0445  # dish back wall to tip [m]
+CLEARANCE_M = 0.004  # the expert keeps the spoon this far from the bowl where it can [m]
+
+
+def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points on the spoon and wrist in the tool0 frame (n, 3) [m] and their radii (n,) [m]."""
+    pts, rad = [], []
+    for z in np.linspace(0.016, 0.126, 8):  # handle
+        pts.append([0.0, 0.0, z])
+        rad.append(0.008)
+    R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
+    for x in (0.0, 0.0075):  # dish: floor and wall tops, corners and mid-points
+        for y in (-0.0165, 0.0, 0.0165):
+            for z in (0.0, 0.022, 0.0445):
+                pts.append((t + R @ np.array([x, y, z])).tolist())
+                rad.append(0.001)
+    for z in (-0.005, -0.03):  # wrist 3 housing behind the flange
+        pts.append([0.0, 0.0, z])
+        rad.append(0.035)
+    return np.array(pts), np.array(rad)
+
+
+_SPOON_PTS, _SPOON_RAD = _spoon_points()
+_T_TIP_TOOL0 = np.linalg.inv(T_TOOL0_TIP)
+
+
+def spoon_clearance(T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64]) -> float:
+    """Smallest distance [m] between the spoon (and wrist) and the bowl solid or the table, for
+    the tip at pose T_base_tip (4, 4); negative when they overlap."""
+    T = T_base_tip @ _T_TIP_TOOL0
+    p = _SPOON_PTS @ T[:3, :3].T + T[:3, 3] - origin
+    d = bowl.inner_boundary_distance(p[:, :2])
+    z, rim, floor, wall = p[:, 2], bowl.rim_height_m, bowl.inner_bottom_z_m, bowl.config.wall_thickness_m
+    above = np.maximum(z - rim, 0.0)
+    over_cavity = np.where(z <= rim, np.minimum(d, z - floor), np.minimum(np.hypot(d, above), z - floor))
+    over_wall = z - rim
+    h = -d - wall
+    outside = np.where(z <= rim, h, np.hypot(h, above))
+    dist = np.where(d >= 0.0, over_cavity, np.where(d >= -wall, over_wall, outside))
+    dist = np.minimum(dist, z + origin[2])  # the table top is the bowl's base plane
+    return float(np.min(dist - _SPOON_RAD))
+
+
+def chord(bowl: BowlGeometry, p_xy: NDArray[np.float64], u_xy: NDArray[np.float64]) -> tuple[float, float]:
+    """Where the line p + s u (bowl frame, [m]) crosses the inner wall: (s_near < 0 < s_far) [m]."""
+    s = np.arange(-0.3, 0.3, 0.0005)
+    inside = bowl.inner_boundary_distance(p_xy[None, :] + s[:, None] * u_xy[None, :]) >= 0.0
+    zero = int(np.argmin(np.abs(s)))
+    if not inside[zero]:
+        raise ValueError("the scoop point lies outside the bowl")
+    lo = zero
+    while lo > 0 and inside[lo - 1]:
+        lo -= 1
+    hi = zero
+    while hi < s.size - 1 and inside[hi + 1]:
+        hi += 1
+    return float(s[lo]), float(s[hi])
+
+
+@dataclass(frozen=True)
+class Style:
+    """How a food is scooped; angles are the dish pitch (tip down > 0) [deg], times [s]."""
+
+    entry_pitch_deg: float
+    drag_end_pitch_deg: float
+    carry_pitch_deg: float
+    depth_m: float
+    drag_len_m: float
+    approach_s: float
+    descend_s: float
+    drag_s: float
+    scoop_up_s: float
+    lift_s: float
+
+
+STYLES: dict[str, Style] = {
+    "granular": Style(25.0, 2.0, -8.0, 0.014, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
+    "liquid": Style(20.0, 0.0, -6.0, 0.012, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
+    "semi_solid": Style(35.0, 2.0, -10.0, 0.014, 0.040, 1.5, 1.2, 1.6, 1.0, 1.4),
+    "mixture": Style(22.0, 0.0, -8.0, 0.013, 0.042, 1.5, 1.2, 1.4, 1.0, 1.8),
+}
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """Spoon tip at ``p`` (3,) [m] (world), dish pitch ``pitch_rad``, reached at ``t`` [s] after plan start."""
+
+    t: float
+    p: NDArray[np.float64]
+    pitch_rad: float
+    phase: str
+
+
+def tip_pose(p: NDArray[np.float64], u: NDArray[np.float64], pitch_rad: float) -> NDArray[np.float64]:
+    """T_base_tip (4, 4): tip at p, dish pointing along horizontal unit u (3,), tipped down by pitch."""
+    c, s = np.cos(pitch_rad), np.sin(pitch_rad)
+    z_ax = c * u + np.array([0.0, 0.0, -s])  # dish forward
+    x_ax = s * u + np.array([0.0, 0.0, c])  # dish normal ("spoon up")
+    y_ax = np.cross(z_ax, x_ax)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x_ax, y_ax, z_ax, p
+    return T
+
+
+def food_grid(priv: SimPrivileged) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Top-down ground-truth food mask over the bowl.
+
+    Returns mask (H, W) bool, surface height (H, W) [m] (world z of the top of the food, NaN where
+    none), cell centres (H, W, 2) world xy [m], and the cells where the spoon fits (H, W) bool.
+    """
+    bowl = priv.bowl
+    half = bowl.config.inner_radius_m
+    n = int(np.ceil(2 * half / GRID_M))
+    axis = -half + (np.arange(n) + 0.5) * GRID_M
+    gx, gy = np.meshgrid(axis, axis, indexing="xy")
+    centres = np.stack([gx, gy], axis=-1) + priv.bowl_origin_m[:2]
+    mask = np.zeros((n, n), dtype=bool)
+    height = np.full((n, n), np.nan)
+    pos = priv.particles_m - priv.bowl_origin_m
+    inside = bowl.inner_boundary_distance(pos[:, :2]) > -priv.radii_m
+    for (x, y, z), r in zip(pos[inside], priv.radii_m[inside], strict=True):
+        c0, c1 = int((x - r + half) / GRID_M), int(np.ceil((x + r + half) / GRID_M))
+        r0, r1 = int((y - r + half) / GRID_M), int(np.ceil((y + r + half) / GRID_M))
+        c0, r0, c1, r1 = max(c0, 0), max(r0, 0), min(c1, n), min(r1, n)
+        if c0 >= c1 or r0 >= r1:
+            continue
+        sub = (gx[r0:r1, c0:c1] - x) ** 2 + (gy[r0:r1, c0:c1] - y) ** 2 <= r * r
+        mask[r0:r1, c0:c1] |= sub
+        top = z + r + priv.bowl_origin_m[2]
+        h = height[r0:r1, c0:c1]
+        h[sub] = np.fmax(h[sub], top)
+    local = np.stack([gx, gy], axis=-1).reshape(-1, 2)
+    fits = (bowl.inner_boundary_distance(local) >= 0.028).reshape(n, n)
+    return mask, height, centres, fits
+
+
+class ScriptedExpert:
+    """The privileged demonstrator, behind the same Policy protocol as a learned policy."""
+
+    name = "expert"
+    needs_frames = False
+
+    def __init__(self, policy_period_s: float = 0.1, seed: int = 0, heading_offset_deg: float = 45.0) -> None:
+        self.period_s = policy_period_s
+        self.heading_offset_deg = heading_offset_deg
+        self._seed = seed
+        self.rng = np.random.default_rng(seed)
+        self._plan: list[Waypoint] = []
+        self._t0 = 0.0
+        self._q_prev: NDArray[np.float64] | None = None
+        self._u = np.array([0.0, -1.0, 0.0])
+        self.scoop_point_xy: NDArray[np.float64] | None = None
+        self.margin_relaxed = False
+
+    def reset(self, *, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._plan = []
+        self._q_prev = None
+        self.scoop_point_xy = None
+
+    # --- planning ------------------------------------------------------------------------------
+    def _plan_scoop(self, obs: Observation, priv: SimPrivileged) -> list[Waypoint]:
+        rng = self.rng
+        bowl, origin = priv.bowl, priv.bowl_origin_m
+        style = STYLES[priv.food.property]
+        mask, height, centres, fits = food_grid(priv)
+        try:
+            sp = scoop_point(mask, r=9, m=4.0, valid=fits)
+        except EmptyMaskError as err:
+            raise EmptyMaskError(f"the expert cannot scoop: {err}") from None
+        self.margin_relaxed = sp.margin_relaxed
+        p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)
+        # direction: 45 deg off the radial line from the robot base (straight out along it the
+        # wrist comes too close to the base axis), with the operator's variation
+        ang = np.arctan2(origin[1], origin[0]) + np.deg2rad(self.heading_offset_deg + rng.uniform(-8.0, 8.0))
+        u = np.array([np.cos(ang), np.sin(ang), 0.0])
+        self._u = u
+        drag = style.drag_len_m * rng.uniform(0.9, 1.1)
+        pitch_in = np.deg2rad(style.entry_pitch_deg + rng.uniform(-3.0, 3.0))
+        # the chord of the bowl through the scoop point along u: [s_near, s_far] from p_xy [m]
+        s_near, s_far = chord(bowl, p_xy - origin[:2], u[:2])
+        # at entry the dish trails the tip: keep its back 6 mm off the near wall; the tip stops
+        # 10 mm short of the far wall
+        s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
+        # move the entry forward until the whole spoon clears the bowl by the margin there
+        probe_z = origin[2] + bowl.inner_bottom_z_m + 0.012
+        for _ in range(60):
+            T = tip_pose(np.array([*(p_xy + s_in * u[:2]), probe_z]), u, pitch_in)
+            if spoon_clearance(T, bowl, origin) >= CLEARANCE_M or s_in > s_far - 0.02:
+                break
+            s_in += 0.001
+        s_out = min(s_in + drag, s_far - 0.010)
+        entry_xy = p_xy + s_in * u[:2]
+        exit_xy = p_xy + max(s_out, s_in + 0.01) * u[:2]
+        self.scoop_point_xy = p_xy
+        # the food surface along the path, and the depth below it
+        d = np.linalg.norm(centres - p_xy, axis=-1)
+        near_cells = (d < 0.02) & mask
+        surface = float(np.nanmax(height[near_cells])) if near_cells.any() else float(np.nanmax(height))
+        floor = origin[2] + bowl.inner_bottom_z_m
+        depth = style.depth_m * rng.uniform(0.85, 1.15)
+        z_scoop = max(surface - depth, floor + 0.006)
+        z_rim = origin[2] + bowl.rim_height_m
+        pitch_end = np.deg2rad(style.drag_end_pitch_deg)
+        pitch_carry = np.deg2rad(style.carry_pitch_deg)
+        ts = rng.uniform(0.92, 1.08)
+        t = 0.0
+        tip_now = fk_tool0(obs.q) @ T_TOOL0_TIP
+        wps = [Waypoint(0.0, tip_now[:3, 3], self._pitch_of(tip_now), "start")]
+
+        def add(dt: float, xy: NDArray[np.float64], z: float, pitch: float, phase: str) -> None:
+            nonlocal t
+            t += dt * ts
+            wps.append(Waypoint(t, np.array([xy[0], xy[1], z]), float(pitch), phase))
+
+        add(style.approach_s, entry_xy, z_rim + 0.03, pitch_in, "approach")
+        add(style.descend_s, entry_xy, z_scoop + 0.002, pitch_in, "descend")
+        add(style.drag_s, exit_xy, z_scoop + 0.003, pitch_end, "drag")
+        add(style.scoop_up_s, exit_xy + 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
+        add(style.lift_s, exit_xy - 0.01 * u[:2], z_rim + 0.10, pitch_carry, "lift")
+        return wps
+
+    @staticmethod
+    def _pitch_of(T_tip: NDArray[np.float64]) -> float:
+        fwd = T_tip[:3, 2]
+        return float(np.arcsin(np.clip(-fwd[2], -1.0, 1.0)))
+
+    # --- acting --------------------------------------------------------------------------------------
+    @property
+    def plan_duration_s(self) -> float:
+        return self._plan[-1].t if self._plan else 0.0
+
+    def act(self, obs: Observation) -> JointTarget:
+        priv = obs.privileged
+        if not isinstance(priv, SimPrivileged):
+            raise TypeError("the scripted expert needs the simulator's ground truth (sim backend only)")
+        if not self._plan:
+            self._plan = self._plan_scoop(obs, priv)
+            self._t0 = obs.t
+            self._q_prev = obs.q.copy()
+        t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
+        p, pitch, phase = self._interpolate(t_rel)
+        q_near = self._q_prev if self._q_prev is not None else obs.q
+        try:
+            q = ik_closest(tip_pose(p, self._u, pitch), T_TOOL0_TIP, q_near)
+        except IKError:
+            q = q_near  # out of reach: hold the last target (the executor still validates it)
+        self._q_prev = q
+        done = t_rel - self.period_s >= self.plan_duration_s
+        return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="hold" if done else phase, done=done)
+
+    def _interpolate(self, t_rel: float) -> tuple[NDArray[np.float64], float, str]:
+        wps = self._plan
+        if t_rel >= wps[-1].t:
+            return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
+        for a, b in zip(wps[:-1], wps[1:], strict=True):
+            if t_rel < b.t:
+                s = (t_rel - a.t) / max(b.t - a.t, 1e-9)
+                s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at each waypoint
+                return a.p + s * (b.p - a.p), a.pitch_rad + s * (b.pitch_rad - a.pitch_rad), b.phase
+        return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
+

@@ -1,0 +1,136 @@
+"""Food as particles: where they start, how big, what colour, and the cohesion force model.
+
+Each particle is a sphere on 3 slide joints (no rotation): 3-8x faster than free bodies in
+MuJoCo 4.0.1 (DESIGN.md). Granular food is frictional spheres, liquids frictionless spheres,
+semi-solids cohesive spheres (an attraction added every physics step), a mixture is a liquid
+with larger frictional solids.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from imrl_ctrl.config import FoodConfig
+from imrl_ctrl.sim.bowls import BowlGeometry
+
+# The three beans that make up mixed_beans: black, green, yellow (configs/foods/*_beans.yaml).
+_MIXED_BEAN_COLORS = np.array([[0.1, 0.08, 0.08, 1.0], [0.35, 0.6, 0.25, 1.0], [0.9, 0.8, 0.3, 1.0]])
+
+
+@dataclass(frozen=True)
+class ParticleSet:
+    """Initial particles in the bowl frame.
+
+    positions_m: (N, 3) [m]; radii_m: (N,) [m]; rgba: (N, 4); friction: (N,); density: (N,) [kg/m^3];
+    solid: (N,) bool, True for the solid phase of a mixture. ``volume_each_m3`` is the share of
+    the filled bowl volume one particle stands for [m^3].
+    """
+
+    positions_m: NDArray[np.float64]
+    radii_m: NDArray[np.float64]
+    rgba: NDArray[np.float64]
+    friction: NDArray[np.float64]
+    density: NDArray[np.float64]
+    solid: NDArray[np.bool_]
+    volume_each_m3: float
+
+    @property
+    def count(self) -> int:
+        return int(self.radii_m.shape[0])
+
+
+def place_particles(food: FoodConfig, bowl: BowlGeometry, fill_fraction: float, rng: np.random.Generator) -> ParticleSet:
+    """Fill the bowl cavity up to ``fill_fraction`` of its depth with particles on a jittered
+    cubic lattice (they settle under gravity before the first scoop).
+
+    Raises ValueError when the fill is so low that no particle fits.
+    """
+    if not 0.0 < fill_fraction <= 1.0:
+        raise ValueError(f"fill_fraction must lie in (0, 1], got {fill_fraction}")
+    r_max = max(food.particle_radius_m, food.solids.particle_radius_m if food.solids else 0.0)
+    spacing = 2.0 * r_max * 1.04
+    fill_h = fill_fraction * bowl.config.depth_m
+    z0 = bowl.inner_bottom_z_m + r_max * 1.05
+    zs = np.arange(z0, bowl.inner_bottom_z_m + fill_h - 0.2 * r_max + 1e-12, spacing)
+    half = bowl.config.inner_radius_m
+    grid = np.arange(-half, half + 1e-12, spacing)
+    gx, gy = np.meshgrid(grid, grid, indexing="ij")
+    xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    xy = xy[bowl.inner_boundary_distance(xy) >= r_max * 1.1]
+    if zs.size == 0 or xy.shape[0] == 0:
+        raise ValueError(
+            f"fill_fraction {fill_fraction} of bowl {bowl.config.name!r} is too low for particles of radius "
+            f"{r_max * 1000:.1f} mm; raise the fill"
+        )
+    layers = []
+    for i, z in enumerate(zs):
+        offset = (spacing / 2.0) * (i % 2)  # stagger odd layers so they settle into the gaps
+        pts = xy + offset
+        pts = pts[bowl.inner_boundary_distance(pts) >= r_max * 1.1]
+        layers.append(np.column_stack([pts, np.full(pts.shape[0], z)]))
+    pos = np.concatenate(layers, axis=0)
+    pos[:, :2] += rng.uniform(-0.02, 0.02, size=(pos.shape[0], 2)) * spacing
+    n = pos.shape[0]
+    radii = np.full(n, food.particle_radius_m)
+    rgba = np.tile(np.array(food.color_rgba, dtype=float), (n, 1))
+    friction = np.full(n, food.friction_resolved)
+    density = np.full(n, food.density_resolved)
+    solid = np.zeros(n, dtype=bool)
+    if food.solids is not None:
+        solid = rng.random(n) < food.solids.fraction
+        radii[solid] = food.solids.particle_radius_m
+        rgba[solid] = food.solids.color_rgba
+        friction[solid] = food.solids.friction
+        density[solid] = food.solids.density_kg_m3
+    if food.name == "mixed_beans" or food.food_type == "mixed_beans":
+        rgba = _MIXED_BEAN_COLORS[rng.integers(0, 3, size=n)]
+    shade = rng.uniform(0.9, 1.05, size=(n, 1))  # piece-to-piece colour variation
+    rgba[:, :3] = np.clip(rgba[:, :3] * shade, 0.0, 1.0)
+    volume_each = bowl.volume_m3 * fill_fraction / n
+    return ParticleSet(pos, radii, rgba, friction, density, solid, volume_each)
+
+
+class Cohesion:
+    """Pairwise attraction for semi-solid food.
+
+    Two particles whose centres are closer than ``range * (r_i + r_j)`` attract with a force
+    ``c * m * g * (1 - s)``, where ``s`` goes linearly from 0 at contact to 1 at the range
+    (full strength when they overlap). ``c`` is the food's cohesion in multiples of a
+    particle's weight. Forces are equal and opposite (momentum is conserved).
+    """
+
+    def __init__(self, strength: float, range_factor: float, radii_m: NDArray[np.float64], masses_kg: NDArray[np.float64]):
+        self.strength = strength
+        self.range_factor = range_factor
+        self.radii = radii_m
+        self.weight_n = masses_kg * 9.81
+        self.cutoff = float(range_factor * 2.0 * radii_m.max())
+
+    def forces(self, positions_m: NDArray[np.float64], active: NDArray[np.bool_]) -> NDArray[np.float64]:
+        """positions_m: (N, 3) [m]; active: (N,) bool. Returns forces (N, 3) [N]."""
+        f = np.zeros_like(positions_m)
+        if self.strength <= 0.0:
+            return f
+        idx = np.flatnonzero(active)
+        if idx.size < 2:
+            return f
+        pairs = cKDTree(positions_m[idx]).query_pairs(self.cutoff, output_type="ndarray")
+        if pairs.size == 0:
+            return f
+        i, j = idx[pairs[:, 0]], idx[pairs[:, 1]]
+        d = positions_m[j] - positions_m[i]
+        dist = np.linalg.norm(d, axis=1)
+        contact = self.radii[i] + self.radii[j]
+        reach = self.range_factor * contact
+        s = np.clip((dist - contact) / (reach - contact), 0.0, 1.0)
+        mag = self.strength * np.minimum(self.weight_n[i], self.weight_n[j]) * (1.0 - s)
+        mag[dist >= reach] = 0.0
+        unit = d / np.maximum(dist, 1e-9)[:, None]
+        fij = unit * mag[:, None]
+        np.add.at(f, i, fij)
+        np.add.at(f, j, -fij)
+        return f

@@ -1,0 +1,117 @@
+"""The UR3e-with-spoon model: joint access, the servo, forward and inverse kinematics.
+
+Inverse kinematics is UR3e's closed form (``ur-analytic-ik``, MIT); the MJCF in
+``imrl_ctrl/assets/ur3e.xml`` is authored from the same DH parameters and a test checks the
+two agree to < 0.1 mm over 500 random configurations.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+from ur_analytic_ik import ur3e
+
+from imrl_ctrl.types import JOINT_NAMES
+
+N_JOINTS = 6
+ARM_GEOMS = frozenset(
+    {
+        "shoulder_geom", "shoulder_housing_geom", "upper_arm_geom", "elbow_geom",
+        "forearm_geom", "wrist_1_geom", "wrist_2_geom", "wrist_3_geom",
+    }
+)
+SPOON_GEOMS = frozenset(
+    {"spoon_mount", "spoon_handle", "spoon_bottom", "spoon_back", "spoon_left", "spoon_right", "spoon_lip"}
+)
+#: the dish is bent up from the handle by this angle about tool0 y (see assets/ur3e.xml) [rad]
+DISH_BEND_RAD = np.deg2rad(50.0)
+#: inside of the dish in the dish frame (body ``spoon_dish``): bottom surface at x = 0, walls to
+#: x = 0.0075, y in [-0.015, 0.015], z from the back wall (0) to the lip (0.043) [m]
+SPOON_DISH_MIN_M = np.array([0.0, -0.015, 0.0])
+SPOON_DISH_MAX_M = np.array([0.0075, 0.015, 0.043])
+#: dish inner volume [m^3] (43 x 30 x 7 mm: about 9 ml)
+SPOON_VOLUME_M3 = 0.043 * 0.030 * 0.007
+
+
+def _rot_y(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+#: T_tool0_dish: the dish frame in the flange frame
+T_TOOL0_DISH = np.eye(4)
+T_TOOL0_DISH[:3, :3] = _rot_y(DISH_BEND_RAD)
+T_TOOL0_DISH[:3, 3] = [0.0, 0.0, 0.126]
+#: T_tool0_tip: the spoon tip (front edge of the dish bottom), oriented as the dish
+T_TOOL0_TIP = T_TOOL0_DISH.copy()
+T_TOOL0_TIP[:3, 3] = T_TOOL0_DISH[:3, 3] + T_TOOL0_DISH[:3, :3] @ np.array([0.0, 0.0, 0.0445])
+
+
+class IKError(RuntimeError):
+    """No joint solution reaches the requested pose."""
+
+
+class RobotModel:
+    """Index bookkeeping of the 6 arm joints and 12 actuators (6 position, 6 velocity) in a model."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.model = model
+        self.qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in JOINT_NAMES])
+        self.vadr = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINT_NAMES])
+        self.pos_act = np.array([model.actuator(n.replace("_joint", "_pos")).id for n in JOINT_NAMES])
+        self.vel_act = np.array([model.actuator(n.replace("_joint", "_vel")).id for n in JOINT_NAMES])
+        self.spoon_body = model.body("spoon").id
+        self.dish_body = model.body("spoon_dish").id
+        self.tool0_site = model.site("tool0").id
+        self.tip_site = model.site("spoon_tip").id
+
+    def q(self, data: mujoco.MjData) -> NDArray[np.float64]:
+        """Joint positions, shape (6,), [rad]."""
+        return data.qpos[self.qadr].copy()
+
+    def dq(self, data: mujoco.MjData) -> NDArray[np.float64]:
+        """Joint velocities, shape (6,), [rad/s]."""
+        return data.qvel[self.vadr].copy()
+
+    def set_servo(self, data: mujoco.MjData, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
+        """Command the joint servo: position setpoint q (6,) [rad], velocity feed-forward dq (6,) [rad/s]."""
+        data.ctrl[self.pos_act] = q
+        data.ctrl[self.vel_act] = dq
+
+    def teleport(self, data: mujoco.MjData, q: NDArray[np.float64]) -> None:
+        """Place the arm at q (6,) [rad] at rest, servo holding there (resets only)."""
+        data.qpos[self.qadr] = q
+        data.qvel[self.vadr] = 0.0
+        self.set_servo(data, q, np.zeros(N_JOINTS))
+        mujoco.mj_forward(self.model, data)
+
+    def dish_pose(self, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World position (3,) [m] and rotation (3, 3) of the dish frame (body ``spoon_dish``)."""
+        return data.xpos[self.dish_body].copy(), data.xmat[self.dish_body].reshape(3, 3).copy()
+
+
+def fk_tool0(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """T_base_tool0, shape (4, 4), of joint positions q (6,) [rad] (closed form)."""
+    return np.asarray(ur3e.forward_kinematics(*[float(v) for v in q]))
+
+
+def ik_closest(T_base_tcp: NDArray[np.float64], T_tool0_tcp: NDArray[np.float64], q_near: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Joint positions (6,) [rad] that put the tool point ``T_tool0_tcp`` at ``T_base_tcp``,
+    the solution closest to ``q_near`` (each joint unwrapped to within pi of it).
+
+    Raises IKError when the pose is out of reach.
+    """
+    sols = ur3e.inverse_kinematics_closest_with_tcp(
+        np.ascontiguousarray(T_base_tcp, dtype=np.float64),
+        np.ascontiguousarray(T_tool0_tcp, dtype=np.float64),
+        *[float(v) for v in q_near],
+    )
+    if not sols:
+        raise IKError(f"no IK solution for tool point at {np.round(T_base_tcp[:3, 3], 4).tolist()} m")
+    q = np.asarray(sols[0], dtype=np.float64)
+    # unwrap each joint to the branch nearest q_near (joints have +-2 pi range)
+    q = q_near + (q - q_near + np.pi) % (2 * np.pi) - np.pi
+    if not np.all(np.isfinite(q)):
+        raise IKError("IK returned a non-finite solution")
+    return q

@@ -1,0 +1,1 @@
+"""Scooping policies and the geometric representation they act on."""

@@ -34,6 +34,8 @@ from policies.geometry import EmptyMaskError, scoop_point
 GRID_M = 0.002  # food mask cell size [m]
 DISH_LEN_M = 0.0445  # dish back wall to tip [m]
 CLEARANCE_M = 0.004  # the expert keeps the spoon this far from the bowl where it can [m]
+MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
+FAR_WALL_M = 0.016  # the drag ends with the tip this far from the far wall [m]
 
 
 def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -58,11 +60,19 @@ _SPOON_PTS, _SPOON_RAD = _spoon_points()
 _T_TIP_TOOL0 = np.linalg.inv(T_TOOL0_TIP)
 
 
-def spoon_clearance(T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64]) -> float:
+_N_HANDLE = 8  # the first points are the handle; then the dish; the wrist last
+
+
+def spoon_clearance(
+    T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64], part: str = "all"
+) -> float:
     """Smallest distance [m] between the spoon (and wrist) and the bowl solid or the table, for
-    the tip at pose T_base_tip (4, 4); negative when they overlap."""
+    the tip at pose T_base_tip (4, 4); negative when they overlap. ``part``: 'all', or 'handle'
+    (the handle and the wrist behind it, without the dish)."""
     T = T_base_tip @ _T_TIP_TOOL0
-    p = _SPOON_PTS @ T[:3, :3].T + T[:3, 3] - origin
+    sel = slice(None) if part == "all" else np.r_[0:_N_HANDLE, len(_SPOON_PTS) - 2 : len(_SPOON_PTS)]
+    pts, radii = _SPOON_PTS[sel], _SPOON_RAD[sel]
+    p = pts @ T[:3, :3].T + T[:3, 3] - origin
     d = bowl.inner_boundary_distance(p[:, :2])
     z, rim, floor, wall = p[:, 2], bowl.rim_height_m, bowl.inner_bottom_z_m, bowl.config.wall_thickness_m
     above = np.maximum(z - rim, 0.0)
@@ -72,7 +82,7 @@ def spoon_clearance(T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin:
     outside = np.where(z <= rim, h, np.hypot(h, above))
     dist = np.where(d >= 0.0, over_cavity, np.where(d >= -wall, over_wall, outside))
     dist = np.minimum(dist, z + origin[2])  # the table top is the bowl's base plane
-    return float(np.min(dist - _SPOON_RAD))
+    return float(np.min(dist - radii))
 
 
 def chord(bowl: BowlGeometry, p_xy: NDArray[np.float64], u_xy: NDArray[np.float64]) -> tuple[float, float]:
@@ -214,8 +224,8 @@ class ScriptedExpert:
         pitch_in = np.deg2rad(style.entry_pitch_deg + rng.uniform(-3.0, 3.0))
         # the chord of the bowl through the scoop point along u: [s_near, s_far] from p_xy [m]
         s_near, s_far = chord(bowl, p_xy - origin[:2], u[:2])
-        # at entry the dish trails the tip: keep its back 6 mm off the near wall; the tip stops
-        # 10 mm short of the far wall
+        # at entry the dish trails the tip: its back must clear the near wall; the tip stops
+        # FAR_WALL_M short of the far wall
         s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
         # move the entry forward until the whole spoon clears the bowl by the margin there
         probe_z = origin[2] + bowl.inner_bottom_z_m + 0.012
@@ -224,14 +234,17 @@ class ScriptedExpert:
             if spoon_clearance(T, bowl, origin) >= CLEARANCE_M or s_in > s_far - 0.02:
                 break
             s_in += 0.001
-        s_out = min(s_in + drag, s_far - 0.010)
+        s_out = min(s_in + drag, s_far - FAR_WALL_M)
         entry_xy = p_xy + s_in * u[:2]
         exit_xy = p_xy + max(s_out, s_in + 0.01) * u[:2]
         self.scoop_point_xy = p_xy
-        # the food surface along the path, and the depth below it
-        d = np.linalg.norm(centres - p_xy, axis=-1)
-        near_cells = (d < 0.02) & mask
-        surface = float(np.nanmax(height[near_cells])) if near_cells.any() else float(np.nanmax(height))
+        # the food surface along the path (median height of the food within 12 mm of the drag
+        # segment), and the depth below it
+        seg = exit_xy - entry_xy
+        lam = np.clip(((centres - entry_xy) @ seg) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
+        dist = np.linalg.norm(centres - (entry_xy + lam[..., None] * seg), axis=-1)
+        corridor = (dist < 0.012) & mask
+        surface = float(np.median(height[corridor])) if corridor.any() else float(np.nanmax(height))
         floor = origin[2] + bowl.inner_bottom_z_m
         depth = style.depth_m * rng.uniform(0.85, 1.15)
         z_scoop = max(surface - depth, floor + 0.006)
@@ -251,7 +264,7 @@ class ScriptedExpert:
         add(style.approach_s, entry_xy, z_rim + 0.03, pitch_in, "approach")
         add(style.descend_s, entry_xy, z_scoop + 0.002, pitch_in, "descend")
         add(style.drag_s, exit_xy, z_scoop + 0.003, pitch_end, "drag")
-        add(style.scoop_up_s, exit_xy + 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
+        add(style.scoop_up_s, exit_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
         add(style.lift_s, exit_xy - 0.01 * u[:2], z_rim + 0.10, pitch_carry, "lift")
         return wps
 
@@ -275,9 +288,17 @@ class ScriptedExpert:
             self._q_prev = obs.q.copy()
         t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
         p, pitch, phase = self._interpolate(t_rel)
+        # where the planned pose brings the handle or wrist too near the rim, tip the dish
+        # further down (the handle steepens and rises) until the spoon clears it again
+        T = tip_pose(p, self._u, pitch)
+        for _ in range(30):
+            if spoon_clearance(T, priv.bowl, priv.bowl_origin_m, part="handle") >= CLEARANCE_M:
+                break
+            pitch += np.deg2rad(1.5)
+            T = tip_pose(p, self._u, pitch)
         q_near = self._q_prev if self._q_prev is not None else obs.q
         try:
-            q = ik_closest(tip_pose(p, self._u, pitch), T_TOOL0_TIP, q_near)
+            q = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)
         except IKError:
             q = q_near  # out of reach: hold the last target (the executor still validates it)
         self._q_prev = q

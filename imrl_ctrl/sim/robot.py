@@ -96,22 +96,31 @@ def fk_tool0(q: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(ur3e.forward_kinematics(*[float(v) for v in q]))
 
 
-def ik_closest(T_base_tcp: NDArray[np.float64], T_tool0_tcp: NDArray[np.float64], q_near: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Joint positions (6,) [rad] that put the tool point ``T_tool0_tcp`` at ``T_base_tcp``,
-    the solution closest to ``q_near`` (each joint unwrapped to within pi of it).
+def ik_closest(
+    T_base_tcp: NDArray[np.float64],
+    T_tool0_tcp: NDArray[np.float64],
+    q_near: NDArray[np.float64],
+    max_step_rad: float | None = None,
+) -> NDArray[np.float64]:
+    """Joint positions (6,) [rad] that put the tool point ``T_tool0_tcp`` at ``T_base_tcp``: of all
+    closed-form solutions (each joint unwrapped to within pi of ``q_near``), the one with the
+    smallest largest joint change from ``q_near``.
 
-    Raises IKError when the pose is out of reach.
+    Raises IKError when the pose is out of reach, or when ``max_step_rad`` is given and even the
+    nearest solution is farther than that (reaching it would swing the arm to another branch).
     """
-    sols = ur3e.inverse_kinematics_closest_with_tcp(
-        np.ascontiguousarray(T_base_tcp, dtype=np.float64),
-        np.ascontiguousarray(T_tool0_tcp, dtype=np.float64),
-        *[float(v) for v in q_near],
+    sols = ur3e.inverse_kinematics_with_tcp(
+        np.ascontiguousarray(T_base_tcp, dtype=np.float64), np.ascontiguousarray(T_tool0_tcp, dtype=np.float64)
     )
     if not sols:
         raise IKError(f"no IK solution for tool point at {np.round(T_base_tcp[:3, 3], 4).tolist()} m")
-    q = np.asarray(sols[0], dtype=np.float64)
-    # unwrap each joint to the branch nearest q_near (joints have +-2 pi range)
-    q = q_near + (q - q_near + np.pi) % (2 * np.pi) - np.pi
-    if not np.all(np.isfinite(q)):
-        raise IKError("IK returned a non-finite solution")
-    return q
+    qs = np.asarray(sols, dtype=np.float64).reshape(-1, N_JOINTS)
+    qs = q_near + (qs - q_near + np.pi) % (2 * np.pi) - np.pi
+    qs = qs[np.all(np.isfinite(qs), axis=1)]
+    if qs.shape[0] == 0:
+        raise IKError("IK returned only non-finite solutions")
+    step = np.max(np.abs(qs - q_near), axis=1)
+    best = int(np.argmin(step))
+    if max_step_rad is not None and step[best] > max_step_rad:
+        raise IKError(f"nearest IK solution is {step[best]:.2f} rad away (max {max_step_rad} rad): another arm branch")
+    return qs[best]

@@ -1,0 +1,136 @@
+"""``imrl-run``: scooping episodes end to end, with the paper's metrics.
+
+    imrl-run --backend sim [--policy expert|PATH] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
+             [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run
+from imrl_ctrl.executor import Policy
+from imrl_ctrl.report import scoop_table, write_contact_sheet
+from imrl_ctrl.sim.expert import ScriptedExpert
+from imrl_ctrl.sim.metrics import ScoopResult
+from imrl_ctrl.telemetry import Telemetry
+
+
+class UsageError(Exception):
+    """Bad arguments or config: one line on stderr, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="imrl-run", description="Run scooping episodes and report SUR/SFR/AFS.")
+    p.add_argument("--backend", choices=["sim"], default="sim", help="robot backend (sim: MuJoCo)")
+    p.add_argument("--config", default="default", help="run config: a name in configs/run/ or a YAML path")
+    p.add_argument("--policy", help="'expert' (scripted demonstrator) or a policy checkpoint path")
+    p.add_argument("--bowl", help="bowl name in configs/bowls/ or a YAML path")
+    p.add_argument("--food", help="food name in configs/foods/ or a YAML path")
+    p.add_argument("--fill", type=float, help="fill fraction of the bowl's volume, in (0, 0.9]")
+    p.add_argument("--scoops", type=int, help="sequential scoops from the same bowl (no refill)")
+    p.add_argument("--seed", type=int, help="seed of the scene and the policy")
+    p.add_argument("--realtime", action="store_true", default=None, help="pace to the wall clock")
+    p.add_argument("--out", type=Path, help="output folder (default runs/run-<time>)")
+    p.add_argument("--no-images", action="store_true", help="skip the contact sheet (no rendering)")
+    return p
+
+
+def resolve_config(args: argparse.Namespace) -> RunConfig:
+    overrides: dict[str, Any] = {}
+    for key, name in (("policy", "policy"), ("bowl", "bowl"), ("food", "food"), ("fill_fraction", "fill"),
+                      ("scoops", "scoops"), ("seed", "seed"), ("realtime", "realtime"), ("backend", "backend")):
+        v = getattr(args, name)
+        if v is not None:
+            overrides[key] = v
+    return load_run(args.config, overrides)
+
+
+def make_policy(cfg: RunConfig) -> tuple[Policy, str]:
+    if cfg.policy == "expert":
+        return ScriptedExpert(1.0 / cfg.executor.policy_hz, cfg.seed), "expert (scripted demonstrator; no trained policy is bundled yet)"
+    path = Path(cfg.policy)
+    if not path.exists():
+        raise UsageError(f"--policy {cfg.policy!r}: no such file; valid: 'expert' or a checkpoint path")
+    raise UsageError(
+        f"--policy {cfg.policy!r}: learned-policy checkpoints cannot be loaded yet (policies/runtime.py does not "
+        "exist in this version); use --policy expert"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = resolve_config(args)
+        bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
+        policy, policy_desc = make_policy(cfg)
+    except (ConfigError, UsageError) as err:
+        print(f"imrl-run: error: {err}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / datetime.datetime.now().strftime("run-%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"imrl-run: error: cannot create output folder {out}: {err.strerror}", file=sys.stderr)
+        return 2
+    print(f"imrl-run: backend {cfg.backend}, policy {policy_desc}")
+    print(f"imrl-run: bowl {bowl.name}, food {food.name} ({food.property}), fill {cfg.fill_fraction:.2f}, "
+          f"{cfg.scoops} scoops, seed {cfg.seed}{', realtime' if cfg.realtime else ''}")
+    from tqdm import tqdm
+
+    from imrl_ctrl.episode import run_scoops  # heavy imports after the arguments are checked
+
+    telemetry = Telemetry()
+    bar = tqdm(total=cfg.scoops, desc="scoops", unit="scoop", dynamic_ncols=True)
+
+    def on_scoop(res: ScoopResult, sim_s: float) -> None:
+        bar.set_postfix_str(f"last: {res.outcome}, {res.scooped_count} in spoon, sim {sim_s:.1f} s")
+        bar.update(1)
+
+    try:
+        result = run_scoops(cfg, bowl, food, robot, policy, telemetry, frames=not args.no_images, on_scoop=on_scoop)
+    except ValueError as err:  # a scene that cannot be built from these parameters
+        bar.close()
+        print(f"imrl-run: error: {err}", file=sys.stderr)
+        return 2
+    finally:
+        bar.close()
+        telemetry.save(out)
+    print(scoop_table(result.scoops, result.metrics))
+    sheet = write_contact_sheet(result.contact_sheet, out / "contact_sheet.png")
+    rate = result.sim_seconds / result.wall_seconds if result.wall_seconds > 0 else float("nan")
+    summary = {
+        "policy": policy_desc,
+        "metrics": result.metrics.as_dict() if result.metrics else None,
+        "scoops": [r.as_dict() for r in result.scoops],
+        "executor_state": result.executor_state,
+        "fault": result.fault,
+        "loop": result.loop,
+        "sim_seconds": result.sim_seconds,
+        "wall_seconds": result.wall_seconds,
+        "sim_seconds_per_wall_second": rate,
+        "particles": result.particles,
+        "config": {"run": cfg.model_dump(mode="json"), "bowl": bowl.model_dump(mode="json"),
+                   "food": food.model_dump(mode="json"), "robot": robot.model_dump(mode="json")},
+        "files": {"telemetry": "telemetry.npz", "events": "events.jsonl",
+                  "contact_sheet": sheet.name if sheet else None},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    lat = result.loop.get("lateness_ms", {})
+    print(f"loop: {result.loop['ticks']} ticks, {result.loop['missed_deadlines']} missed deadlines, lateness p50 "
+          f"{lat.get('p50', 0):.3f} / p99 {lat.get('p99', 0):.3f} / max {lat.get('max', 0):.3f} ms; "
+          f"{rate:.2f} sim s per wall s")
+    print(f"wrote {out}/summary.json, telemetry.npz, events.jsonl" + (", contact_sheet.png" if sheet else ""))
+    if result.fault:
+        print(f"imrl-run: the run FAULTED: {result.fault}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -7,6 +7,7 @@ YAML files are data only (no code, no ``_target_``). Variants are a ``kind:`` fi
 from __future__ import annotations
 
 import math
+import typing
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
@@ -213,6 +214,17 @@ class RobotConfig(_Strict):
 M = TypeVar("M", bound=BaseModel)
 
 
+def _model_of(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model inside an annotation (``Model``, ``Model | None``), or None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
+
+
 def _format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
     lines = []
     for e in err.errors():
@@ -221,8 +233,7 @@ def _format_validation_error(err: ValidationError, model: type[BaseModel], sourc
             parent: Any = model
             for part in e["loc"][:-1]:
                 field = parent.model_fields.get(str(part)) if isinstance(parent, type) else None
-                ann = getattr(field, "annotation", None)
-                parent = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+                parent = _model_of(getattr(field, "annotation", None))
             valid = sorted(parent.model_fields) if isinstance(parent, type) else []
             lines.append(f"unknown key {loc!r}; valid keys: {', '.join(valid)}")
         else:
@@ -258,17 +269,21 @@ def available(kind: str) -> list[str]:
     return sorted(p.stem for p in (CONFIG_ROOT / kind).glob("*.yaml"))
 
 
+def _singular(kind: str) -> str:
+    return kind[:-1] if kind.endswith("s") else kind
+
+
 def resolve_path(kind: str, name_or_path: str) -> Path:
     """A shipped config name (``white_circular``) or a path to a YAML file."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         if not p.is_file():
-            raise ConfigError(f"{kind} file {name_or_path!r} does not exist")
+            raise ConfigError(f"{_singular(kind)} file {name_or_path!r} does not exist")
         return p
     shipped = CONFIG_ROOT / kind / f"{name_or_path}.yaml"
     if not shipped.is_file():
         raise ConfigError(
-            f"unknown {kind[:-1] if kind.endswith('s') else kind} {name_or_path!r}; "
+            f"unknown {_singular(kind)} {name_or_path!r}; "
             f"valid names: {', '.join(available(kind))} (or a path to a .yaml file)"
         )
     return shipped

@@ -152,11 +152,15 @@ class Executor:
     def _on_thread_error(self, err: BaseException) -> None:
         self._thread_error = err
 
-    def stop(self) -> None:
-        """Normal end: STOPPING, the robot stopped, STOPPED (a FAULTED executor stays FAULTED)."""
+    def _close_thread(self) -> None:
         if self._thread is not None:
             self._thread.close()
+            self.inference_s.extend(self._thread.inference_s)
             self._thread = None
+
+    def stop(self) -> None:
+        """Normal end: STOPPING, the robot stopped, STOPPED (a FAULTED executor stays FAULTED)."""
+        self._close_thread()
         if self.state in (State.STOPPED, State.FAULTED, State.IDLE):
             self.backend.stop("executor stopped")
             return
@@ -168,9 +172,7 @@ class Executor:
     def _fault(self, reason: str) -> None:
         self.fault = reason
         self.backend.stop(reason)
-        if self._thread is not None:
-            self._thread.close()
-            self._thread = None
+        self._close_thread()
         self.state = State.FAULTED
         self.telemetry.event(self.clock.now(), "fault", reason=reason)
         self.telemetry.event(self.clock.now(), "state", state=self.state.value)
@@ -218,7 +220,8 @@ class Executor:
                 self._fault(f"policy raised {type(self._thread_error).__name__}: {self._thread_error}")
                 return SegmentResult("fault", now, self._last_target)
             if now >= self._next_policy_t - 1e-9:
-                self._next_policy_t += self.policy_period_s * (1 + int((now - self._next_policy_t) // self.policy_period_s))
+                behind = max(0, int((now - self._next_policy_t) // self.policy_period_s))
+                self._next_policy_t += self.policy_period_s * (1 + behind)
                 t0 = time.perf_counter()
                 try:
                     self._policy_step(now)

@@ -32,16 +32,25 @@ class TrackingFilter:
         self.ddq = np.zeros(6)
 
     def step(self, goal: FloatArray, goal_velocity: FloatArray) -> None:
-        """Move toward ``goal`` (6,) [rad] that itself moves at ``goal_velocity`` (6,) [rad/s]."""
+        """Move toward ``goal`` (6,) [rad] that itself moves at ``goal_velocity`` (6,) [rad/s].
+
+        Integration is semi-implicit (q += dq_new * dt), the same model the braking bound assumes,
+        so a reachable static goal is approached without overshoot and met exactly.
+        """
         vmax, amax, dt = self.limits.velocity_max, self.limits.acceleration_max, self.dt
         err = goal - self.q
-        # the fastest speed from which we can still stop at the goal: v^2 = 2 a |d|
-        v_brake = np.sqrt(2.0 * amax * np.abs(err)) * np.sign(err)
+        # the fastest speed v from which we can still stop at the goal after moving at v for this
+        # step: v dt + v^2 / (2 a) <= |d|  =>  v = -a dt + sqrt((a dt)^2 + 2 a |d|)
+        adt = amax * dt
+        v_brake = (-adt + np.sqrt(adt * adt + 2.0 * amax * np.abs(err))) * np.sign(err)
         v_des = np.clip(goal_velocity + v_brake, -vmax, vmax)
-        # never faster than would land exactly on the goal this step
-        v_des = np.where(np.abs(v_des * dt) > np.abs(err) + np.abs(goal_velocity) * dt, err / dt + goal_velocity, v_des)
-        dv = np.clip(v_des - self.dq, -amax * dt, amax * dt)
+        dv = np.clip(v_des - self.dq, -adt, adt)
         new_dq = np.clip(self.dq + dv, -vmax, vmax)
+        new_q = self.q + new_dq * dt
+        # within one step of the goal at a speed it can shed in one step: land on it exactly
+        land = (np.abs(err) <= np.abs(new_dq) * dt + 1e-12) & (np.abs(goal_velocity - self.dq) <= adt)
+        new_q = np.where(land, goal, new_q)
+        new_dq = np.where(land, goal_velocity, new_dq)
         self.ddq = (new_dq - self.dq) / dt
-        self.q = self.q + 0.5 * (self.dq + new_dq) * dt
+        self.q = new_q
         self.dq = new_dq

@@ -33,8 +33,10 @@ from policies.geometry import EmptyMaskError, scoop_point
 
 GRID_M = 0.002  # food mask cell size [m]
 DISH_LEN_M = 0.0445  # dish back wall to tip [m]
-CLEARANCE_M = 0.004  # the expert keeps the spoon this far from the bowl where it can [m]
+DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
+MAX_PITCH_STEP_RAD = np.deg2rad(1.5)
+HANDLE_CLEARANCE_M = 0.008  # the handle and wrist, which lag their plan more than the tip does [m]
 FAR_WALL_M = 0.016  # the drag ends with the tip this far from the far wall [m]
 
 
@@ -67,10 +69,11 @@ def spoon_clearance(
     T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64], part: str = "all"
 ) -> float:
     """Smallest distance [m] between the spoon (and wrist) and the bowl solid or the table, for
-    the tip at pose T_base_tip (4, 4); negative when they overlap. ``part``: 'all', or 'handle'
-    (the handle and the wrist behind it, without the dish)."""
+    the tip at pose T_base_tip (4, 4); negative when they overlap. ``part``: 'all', 'dish', or
+    'handle' (the handle and the wrist behind it)."""
     T = T_base_tip @ _T_TIP_TOOL0
-    sel = slice(None) if part == "all" else np.r_[0:_N_HANDLE, len(_SPOON_PTS) - 2 : len(_SPOON_PTS)]
+    n = len(_SPOON_PTS)
+    sel = {"all": np.arange(n), "handle": np.r_[0:_N_HANDLE, n - 2 : n], "dish": np.arange(_N_HANDLE, n - 2)}[part]
     pts, radii = _SPOON_PTS[sel], _SPOON_RAD[sel]
     p = pts @ T[:3, :3].T + T[:3, 3] - origin
     d = bowl.inner_boundary_distance(p[:, :2])
@@ -119,7 +122,7 @@ class Style:
 
 STYLES: dict[str, Style] = {
     "granular": Style(25.0, 2.0, -8.0, 0.014, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
-    "liquid": Style(20.0, 0.0, -6.0, 0.012, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
+    "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
     "semi_solid": Style(35.0, 2.0, -10.0, 0.014, 0.040, 1.5, 1.2, 1.6, 1.0, 1.4),
     "mixture": Style(22.0, 0.0, -8.0, 0.013, 0.042, 1.5, 1.2, 1.4, 1.0, 1.8),
 }
@@ -192,6 +195,7 @@ class ScriptedExpert:
         self._plan: list[Waypoint] = []
         self._t0 = 0.0
         self._q_prev: NDArray[np.float64] | None = None
+        self._extra_pitch = 0.0
         self._u = np.array([0.0, -1.0, 0.0])
         self.scoop_point_xy: NDArray[np.float64] | None = None
         self.margin_relaxed = False
@@ -201,6 +205,7 @@ class ScriptedExpert:
             self.rng = np.random.default_rng(seed)
         self._plan = []
         self._q_prev = None
+        self._extra_pitch = 0.0
         self.scoop_point_xy = None
 
     # --- planning ------------------------------------------------------------------------------
@@ -222,19 +227,25 @@ class ScriptedExpert:
         self._u = u
         drag = style.drag_len_m * rng.uniform(0.9, 1.1)
         pitch_in = np.deg2rad(style.entry_pitch_deg + rng.uniform(-3.0, 3.0))
+        pitch_end = np.deg2rad(style.drag_end_pitch_deg)
         # the chord of the bowl through the scoop point along u: [s_near, s_far] from p_xy [m]
         s_near, s_far = chord(bowl, p_xy - origin[:2], u[:2])
         # at entry the dish trails the tip: its back must clear the near wall; the tip stops
         # FAR_WALL_M short of the far wall
         s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
-        # move the entry forward until the whole spoon clears the bowl by the margin there
-        probe_z = origin[2] + bowl.inner_bottom_z_m + 0.012
-        for _ in range(60):
-            T = tip_pose(np.array([*(p_xy + s_in * u[:2]), probe_z]), u, pitch_in)
-            if spoon_clearance(T, bowl, origin) >= CLEARANCE_M or s_in > s_far - 0.02:
-                break
+        probe_z = origin[2] + bowl.inner_bottom_z_m + 0.010  # as deep as the spoon ever goes
+
+        def clear(s: float, pitch: float) -> bool:
+            T = tip_pose(np.array([*(p_xy + s * u[:2]), probe_z]), u, pitch)
+            return spoon_clearance(T, bowl, origin, part="dish") >= DISH_CLEARANCE_M
+
+        # move the entry forward until the whole spoon clears the bowl there, and the exit back
+        # until the levelled dish (its corners too: the wall is round) clears the far wall
+        while not clear(s_in, pitch_in) and s_in < s_far - 0.02:
             s_in += 0.001
         s_out = min(s_in + drag, s_far - FAR_WALL_M)
+        while not clear(s_out, pitch_end) and s_out > s_in + 0.01:
+            s_out -= 0.001
         entry_xy = p_xy + s_in * u[:2]
         exit_xy = p_xy + max(s_out, s_in + 0.01) * u[:2]
         self.scoop_point_xy = p_xy
@@ -249,7 +260,6 @@ class ScriptedExpert:
         depth = style.depth_m * rng.uniform(0.85, 1.15)
         z_scoop = max(surface - depth, floor + 0.006)
         z_rim = origin[2] + bowl.rim_height_m
-        pitch_end = np.deg2rad(style.drag_end_pitch_deg)
         pitch_carry = np.deg2rad(style.carry_pitch_deg)
         ts = rng.uniform(0.92, 1.08)
         t = 0.0
@@ -266,7 +276,16 @@ class ScriptedExpert:
         add(style.drag_s, exit_xy, z_scoop + 0.003, pitch_end, "drag")
         add(style.scoop_up_s, exit_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
         add(style.lift_s, exit_xy - 0.01 * u[:2], z_rim + 0.10, pitch_carry, "lift")
-        return wps
+        # where a waypoint brings the handle or wrist too near the rim, plan the dish tipped
+        # further down there (the handle steepens and rises), so the motion stays smooth
+        return [Waypoint(w.t, w.p, self._handle_safe_pitch(w.p, w.pitch_rad, priv), w.phase) for w in wps]
+
+    def _handle_safe_pitch(self, p: NDArray[np.float64], pitch: float, priv: SimPrivileged) -> float:
+        for _ in range(30):
+            if spoon_clearance(tip_pose(p, self._u, pitch), priv.bowl, priv.bowl_origin_m, "handle") >= HANDLE_CLEARANCE_M:
+                break
+            pitch += np.deg2rad(1.5)
+        return pitch
 
     @staticmethod
     def _pitch_of(T_tip: NDArray[np.float64]) -> float:
@@ -288,14 +307,11 @@ class ScriptedExpert:
             self._q_prev = obs.q.copy()
         t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
         p, pitch, phase = self._interpolate(t_rel)
-        # where the planned pose brings the handle or wrist too near the rim, tip the dish
-        # further down (the handle steepens and rises) until the spoon clears it again
-        T = tip_pose(p, self._u, pitch)
-        for _ in range(30):
-            if spoon_clearance(T, priv.bowl, priv.bowl_origin_m, part="handle") >= CLEARANCE_M:
-                break
-            pitch += np.deg2rad(1.5)
-            T = tip_pose(p, self._u, pitch)
+        # between waypoints too: tip the dish further down where the handle would come too near
+        # the rim, changing that correction by at most MAX_PITCH_STEP_RAD a tick
+        extra = self._handle_safe_pitch(p, pitch, priv) - pitch
+        self._extra_pitch = float(np.clip(extra, self._extra_pitch - MAX_PITCH_STEP_RAD, self._extra_pitch + MAX_PITCH_STEP_RAD))
+        T = tip_pose(p, self._u, pitch + self._extra_pitch)
         q_near = self._q_prev if self._q_prev is not None else obs.q
         try:
             q = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)

@@ -6,6 +6,7 @@ YAML files are data only (no code, no ``_target_``). Variants are a ``kind:`` fi
 
 from __future__ import annotations
 
+import builtins
 import math
 import typing
 from pathlib import Path
@@ -48,7 +49,10 @@ class BowlConfig(_Strict):
     wall_thickness_m: float = Field(gt=0.001, lt=0.03)
     color_rgba: Rgba
 
-    _rgba = field_validator("color_rgba")(_check_rgba)
+    @field_validator("color_rgba")
+    @classmethod
+    def _rgba_in_range(cls, v: Rgba) -> Rgba:
+        return _check_rgba(v)
 
     @property
     def inner_radius_m(self) -> float:
@@ -72,7 +76,10 @@ class SolidPhase(_Strict):
     density_kg_m3: float = Field(default=1100.0, gt=0)
     friction: float = Field(default=0.8, ge=0)
 
-    _rgba = field_validator("color_rgba")(_check_rgba)
+    @field_validator("color_rgba")
+    @classmethod
+    def _rgba_in_range(cls, v: Rgba) -> Rgba:
+        return _check_rgba(v)
 
 
 # Defaults per physical property; each is documented in configs/foods/README.md.
@@ -122,7 +129,10 @@ class FoodConfig(_Strict):
     joint_damping: float = Field(default=0.0, ge=0, description="viscous damping per slide joint [N s/m]")
     solids: SolidPhase | None = None
 
-    _rgba = field_validator("color_rgba")(_check_rgba)
+    @field_validator("color_rgba")
+    @classmethod
+    def _rgba_in_range(cls, v: Rgba) -> Rgba:
+        return _check_rgba(v)
 
     @model_validator(mode="after")
     def _mixture_has_solids(self) -> FoodConfig:
@@ -132,15 +142,15 @@ class FoodConfig(_Strict):
             raise ValueError(f"'solids:' is only for property 'mixture', not {self.property!r}")
         return self
 
-    @property
+    @builtins.property  # the field "property" shadows the builtin in this class body
     def friction_resolved(self) -> float:
         return _FRICTION_DEFAULT[self.property] if self.friction is None else self.friction
 
-    @property
+    @builtins.property  # the field "property" shadows the builtin in this class body
     def cohesion_resolved(self) -> float:
         return _COHESION_DEFAULT[self.property] if self.cohesion is None else self.cohesion
 
-    @property
+    @builtins.property  # the field "property" shadows the builtin in this class body
     def density_resolved(self) -> float:
         return _DENSITY_DEFAULT[self.property] if self.density_kg_m3 is None else self.density_kg_m3
 
@@ -152,7 +162,9 @@ class MetricsConfig(_Strict):
         default=2, ge=1, description="fewest particles resting in the spoon for a scoop to count as success"
     )
     spill_min_particles: int = Field(
-        default=1, ge=1, description="particles that newly left the bowl (and are not in the spoon) to count as spillage"
+        default=1,
+        ge=1,
+        description="particles that newly left the bowl (and are not in the spoon) to count as spillage",
     )
     spoon_bowl_force_n: float = Field(
         default=15.0, gt=0, description="spoon-bowl normal force above which the scoop counts as a collision"
@@ -230,11 +242,11 @@ def _format_validation_error(err: ValidationError, model: type[BaseModel], sourc
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
         if e["type"] == "extra_forbidden":
-            parent: Any = model
+            parent: type[BaseModel] | None = model
             for part in e["loc"][:-1]:
-                field = parent.model_fields.get(str(part)) if isinstance(parent, type) else None
+                field = parent.model_fields.get(str(part)) if parent is not None else None
                 parent = _model_of(getattr(field, "annotation", None))
-            valid = sorted(parent.model_fields) if isinstance(parent, type) else []
+            valid = sorted(parent.model_fields) if parent is not None else []
             lines.append(f"unknown key {loc!r}; valid keys: {', '.join(valid)}")
         else:
             lines.append(f"{loc}: {e['msg']}")

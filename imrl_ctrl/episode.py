@@ -86,7 +86,9 @@ def loop_stats(loop: RateLoop | None, telemetry: Telemetry, inference_s: list[fl
     for name, arr in (("lateness_ms", late), ("policy_act_ms", pol)):
         if arr.size:
             stats[name] = {
-                "p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max())
+                "p50": float(np.percentile(arr, 50)),
+                "p99": float(np.percentile(arr, 99)),
+                "max": float(arr.max()),
             }
     return stats
 
@@ -112,7 +114,9 @@ def run_scoops(
     backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)
     clock: Clock = RealtimeSimClock(world) if cfg.realtime else SimClock(world)
     observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px)
-    pipeline = MinimalPipeline(limits_from(robot), 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz, ex_cfg.max_target_age_s)
+    pipeline = MinimalPipeline(
+        limits_from(robot), 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz, ex_cfg.max_target_age_s
+    )
     ex = Executor(backend, policy, observer, pipeline, clock, ex_cfg, telemetry, realtime=cfg.realtime)
     results: list[ScoopResult] = []
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
@@ -147,10 +151,17 @@ def run_scoops(
             outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
             log = world.contact_log
             res = score_scoop(
-                i, scooped=scooped, outside_bowl=outside, outside_before=outside0,
-                volume_each_m3=world.particles.volume_each_m3, bowl_volume_m3=world.bowl.volume_m3,
-                max_spoon_bowl_force_n=log.max_spoon_bowl_force_n, arm_contact=log.arm_contact, cfg=cfg.metrics,
-                duration_s=world.time - t_start, policy_phase=seg.last_target.phase if seg.last_target else "",
+                i,
+                scooped=scooped,
+                outside_bowl=outside,
+                outside_before=outside0,
+                volume_each_m3=world.particles.volume_each_m3,
+                bowl_volume_m3=world.bowl.volume_m3,
+                max_spoon_bowl_force_n=log.max_spoon_bowl_force_n,
+                arm_contact=log.arm_contact,
+                cfg=cfg.metrics,
+                duration_s=world.time - t_start,
+                policy_phase=seg.last_target.phase if seg.last_target else "",
                 completed=completed,
             )
             results.append(res)
@@ -164,7 +175,13 @@ def run_scoops(
                 break
         ex.stop()
     return RunResult(
-        scoops=results, metrics=summarize(results) if results else None, executor_state=ex.state.value,
-        fault=ex.fault, loop=loop_stats(ex.loop, telemetry, ex.inference_s), sim_seconds=world.time - sim0,
-        wall_seconds=time.perf_counter() - wall0, particles=world.particle_count, contact_sheet=sheet,
+        scoops=results,
+        metrics=summarize(results) if results else None,
+        executor_state=ex.state.value,
+        fault=ex.fault,
+        loop=loop_stats(ex.loop, telemetry, ex.inference_s),
+        sim_seconds=world.time - sim0,
+        wall_seconds=time.perf_counter() - wall0,
+        particles=world.particle_count,
+        contact_sheet=sheet,
     )

@@ -47,10 +47,6 @@ class State(enum.Enum):
     FAULTED = "FAULTED"
 
 
-class ExecutorFault(RuntimeError):
-    """The run was stopped by a fault; the robot is stopped; the message says why."""
-
-
 @dataclass
 class SegmentResult:
     """How a ``run_until`` ended: ``reason`` is 'done', 'timeout' or 'fault'."""
@@ -94,7 +90,7 @@ class _PolicyThread:
             with self._cv:
                 while self._snap is None and not self._stop:
                     self._cv.wait()
-                if self._stop:
+                if self._stop or self._snap is None:
                     return
                 snap, self._snap = self._snap, None
             try:
@@ -201,8 +197,9 @@ class Executor:
         verdict = self.pipeline.submit(target.q, target.t_obs, now)
         if not verdict.ok:
             self.rejected_targets += 1
-            self.telemetry.event(now, "intervention", stage=verdict.stage, reason=verdict.reason,
-                                 magnitude=verdict.magnitude)
+            self.telemetry.event(
+                now, "intervention", stage=verdict.stage, reason=verdict.reason, magnitude=verdict.magnitude
+            )
 
     def run_until(self, done: Callable[[JointTarget | None], bool], timeout_s: float) -> SegmentResult:
         """Run both loops until ``done(last_target)`` is true, ``timeout_s`` passes, or a fault."""

@@ -11,17 +11,22 @@ from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult
 
 
 def scoop_table(scoops: list[ScoopResult], metrics: RunMetrics | None) -> str:
-    head = f"{'scoop':>5}  {'outcome':<16}{'scooped':>8}{'% bowl':>8}{'spilled':>8}{'F bowl N':>9}{'arm hit':>8}{'time s':>7}"
+    head = (
+        f"{'scoop':>5}  {'outcome':<16}{'scooped':>8}{'% bowl':>8}{'spilled':>8}{'F bowl N':>9}{'arm hit':>8}"
+        f"{'time s':>7}"
+    )
     lines = [head, "-" * len(head)]
     for r in scoops:
         lines.append(
             f"{r.index + 1:>5}  {r.outcome:<16}{r.scooped_count:>8}{100 * r.scooped_fraction:>8.2f}"
-            f"{r.spilled_count:>8}{r.max_spoon_bowl_force_n:>9.1f}{'yes' if r.arm_contact else 'no':>8}{r.duration_s:>7.1f}"
+            f"{r.spilled_count:>8}{r.max_spoon_bowl_force_n:>9.1f}{'yes' if r.arm_contact else 'no':>8}"
+            f"{r.duration_s:>7.1f}"
         )
     if metrics is not None:
         lines.append("-" * len(head))
         lines.append(
-            f"SUR {100 * metrics.sur:.0f}%   SFR {100 * metrics.sfr:.0f}%   collisions {100 * metrics.collision_rate:.0f}%"
+            f"SUR {100 * metrics.sur:.0f}%   SFR {100 * metrics.sfr:.0f}%   "
+            f"collisions {100 * metrics.collision_rate:.0f}%"
             f"   AFS {100 * metrics.afs:.2f}% of the bowl's volume after {metrics.scoops} scoops"
         )
     return "\n".join(lines)

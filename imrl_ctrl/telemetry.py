@@ -76,8 +76,9 @@ class Telemetry:
 
     def save(self, out_dir: Path) -> dict[str, str]:
         out_dir.mkdir(parents=True, exist_ok=True)
-        arrays = {name: self.column(name) for name in SCALARS + VECTORS}
-        np.savez_compressed(out_dir / "telemetry.npz", dropped=np.array(self.dropped), **arrays)
+        arrays: dict[str, Any] = {name: self.column(name) for name in SCALARS + VECTORS}
+        arrays["dropped"] = np.array(self.dropped)
+        np.savez_compressed(out_dir / "telemetry.npz", **arrays)
         with (out_dir / "events.jsonl").open("w") as f:
             for e in self.events:
                 f.write(json.dumps(e, default=_jsonable) + "\n")

@@ -38,9 +38,7 @@ class JointLimits:
     acceleration_max: FloatArray
 
     @staticmethod
-    def make(
-        position_min: object, position_max: object, velocity_max: object, acceleration_max: object
-    ) -> JointLimits:
+    def make(position_min: object, position_max: object, velocity_max: object, acceleration_max: object) -> JointLimits:
         lim = JointLimits(
             _vec(position_min, "position_min"),
             _vec(position_max, "position_max"),
@@ -54,7 +52,9 @@ class JointLimits:
         return lim
 
     @staticmethod
-    def ur3e(position_margin_rad: float = 0.1, velocity_scale: float = 1.0, acceleration_max: float = 4.0) -> JointLimits:
+    def ur3e(
+        position_margin_rad: float = 0.1, velocity_scale: float = 1.0, acceleration_max: float = 4.0
+    ) -> JointLimits:
         """UR3e limits shrunk by a position margin [rad] and a velocity scale (<= 1)."""
         if not 0.0 < velocity_scale <= 1.0:
             raise ValueError(f"velocity_scale must lie in (0, 1], got {velocity_scale}")

@@ -41,7 +41,9 @@ class PipelineOutput:
     verdicts: tuple[Verdict, ...]
 
 
-def validate_target(q: object, t_obs: float, now: float, limits: JointLimits, max_age_s: float) -> tuple[Verdict, FloatArray | None]:
+def validate_target(
+    q: object, t_obs: float, now: float, limits: JointLimits, max_age_s: float
+) -> tuple[Verdict, FloatArray | None]:
     """Stage 1: a target must be 6 finite numbers within the position limits and no older than
     ``max_age_s``. Returns the verdict and the target as an array (None when rejected)."""
     try:

@@ -48,8 +48,11 @@ class MujocoBackend:
         d = self.world.data
         r = self.world.robot
         return RobotState(
-            t=float(d.time), q=frozen_array(r.q(d)), dq=frozen_array(r.dq(d)),
-            protective_stop=self.protective_stop, fault=self.stopped_reason,
+            t=float(d.time),
+            q=frozen_array(r.q(d)),
+            dq=frozen_array(r.dq(d)),
+            protective_stop=self.protective_stop,
+            fault=self.stopped_reason,
         )
 
     def command(self, sp: Setpoint) -> Setpoint:
@@ -147,10 +150,18 @@ class SimObserver:
             )
         pos = snap.qpos[w.particle_qpos_index].reshape(-1, 3)[snap.active]
         priv = SimPrivileged(
-            t=snap.t, particles_m=pos, radii_m=w.particles.radii_m[snap.active], bowl=w.bowl,
-            bowl_origin_m=w.bowl_origin_m, food=w.scene.food,
+            t=snap.t,
+            particles_m=pos,
+            radii_m=w.particles.radii_m[snap.active],
+            bowl=w.bowl,
+            bowl_origin_m=w.bowl_origin_m,
+            food=w.scene.food,
         )
         return Observation(
-            t=snap.t, q=frozen_array(q), dq=frozen_array(snap.qvel[w.robot.vadr]), q_history=frozen_array(q_hist),
-            frames=frames, privileged=priv,
+            t=snap.t,
+            q=frozen_array(q),
+            dq=frozen_array(snap.qvel[w.robot.vadr]),
+            q_history=frozen_array(q_hist),
+            frames=frames,
+            privileged=priv,
         )

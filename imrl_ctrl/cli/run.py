@@ -1,7 +1,7 @@
 """``imrl-run``: scooping episodes end to end, with the paper's metrics.
 
-    imrl-run --backend sim [--policy expert|PATH] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
-             [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
+imrl-run --backend sim [--policy expert|PATH] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
+         [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
 """
 
 from __future__ import annotations
@@ -43,8 +43,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
     overrides: dict[str, Any] = {}
-    for key, name in (("policy", "policy"), ("bowl", "bowl"), ("food", "food"), ("fill_fraction", "fill"),
-                      ("scoops", "scoops"), ("seed", "seed"), ("realtime", "realtime"), ("backend", "backend")):
+    for key, name in (
+        ("policy", "policy"),
+        ("bowl", "bowl"),
+        ("food", "food"),
+        ("fill_fraction", "fill"),
+        ("scoops", "scoops"),
+        ("seed", "seed"),
+        ("realtime", "realtime"),
+        ("backend", "backend"),
+    ):
         v = getattr(args, name)
         if v is not None:
             overrides[key] = v
@@ -53,7 +61,9 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
 
 def make_policy(cfg: RunConfig) -> tuple[Policy, str]:
     if cfg.policy == "expert":
-        return ScriptedExpert(1.0 / cfg.executor.policy_hz, cfg.seed), "expert (scripted demonstrator; no trained policy is bundled yet)"
+        return ScriptedExpert(
+            1.0 / cfg.executor.policy_hz, cfg.seed
+        ), "expert (scripted demonstrator; no trained policy is bundled yet)"
     path = Path(cfg.policy)
     if not path.exists():
         raise UsageError(f"--policy {cfg.policy!r}: no such file; valid: 'expert' or a checkpoint path")
@@ -79,8 +89,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"imrl-run: error: cannot create output folder {out}: {err.strerror}", file=sys.stderr)
         return 2
     print(f"imrl-run: backend {cfg.backend}, policy {policy_desc}")
-    print(f"imrl-run: bowl {bowl.name}, food {food.name} ({food.property}), fill {cfg.fill_fraction:.2f}, "
-          f"{cfg.scoops} scoops, seed {cfg.seed}{', realtime' if cfg.realtime else ''}")
+    print(
+        f"imrl-run: bowl {bowl.name}, food {food.name} ({food.property}), fill {cfg.fill_fraction:.2f}, "
+        f"{cfg.scoops} scoops, seed {cfg.seed}{', realtime' if cfg.realtime else ''}"
+    )
     from tqdm import tqdm
 
     from imrl_ctrl.episode import run_scoops  # heavy imports after the arguments are checked
@@ -115,16 +127,25 @@ def main(argv: list[str] | None = None) -> int:
         "wall_seconds": result.wall_seconds,
         "sim_seconds_per_wall_second": rate,
         "particles": result.particles,
-        "config": {"run": cfg.model_dump(mode="json"), "bowl": bowl.model_dump(mode="json"),
-                   "food": food.model_dump(mode="json"), "robot": robot.model_dump(mode="json")},
-        "files": {"telemetry": "telemetry.npz", "events": "events.jsonl",
-                  "contact_sheet": sheet.name if sheet else None},
+        "config": {
+            "run": cfg.model_dump(mode="json"),
+            "bowl": bowl.model_dump(mode="json"),
+            "food": food.model_dump(mode="json"),
+            "robot": robot.model_dump(mode="json"),
+        },
+        "files": {
+            "telemetry": "telemetry.npz",
+            "events": "events.jsonl",
+            "contact_sheet": sheet.name if sheet else None,
+        },
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     lat = result.loop.get("lateness_ms", {})
-    print(f"loop: {result.loop['ticks']} ticks, {result.loop['missed_deadlines']} missed deadlines, lateness p50 "
-          f"{lat.get('p50', 0):.3f} / p99 {lat.get('p99', 0):.3f} / max {lat.get('max', 0):.3f} ms; "
-          f"{rate:.2f} sim s per wall s")
+    print(
+        f"loop: {result.loop['ticks']} ticks, {result.loop['missed_deadlines']} missed deadlines, lateness p50 "
+        f"{lat.get('p50', 0):.3f} / p99 {lat.get('p99', 0):.3f} / max {lat.get('max', 0):.3f} ms; "
+        f"{rate:.2f} sim s per wall s"
+    )
     print(f"wrote {out}/summary.json, telemetry.npz, events.jsonl" + (", contact_sheet.png" if sheet else ""))
     if result.fault:
         print(f"imrl-run: the run FAULTED: {result.fault}", file=sys.stderr)

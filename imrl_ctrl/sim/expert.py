@@ -20,6 +20,7 @@ differ like a teleoperator's do.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,7 +150,9 @@ def tip_pose(p: NDArray[np.float64], u: NDArray[np.float64], pitch_rad: float) -
     return T
 
 
-def food_grid(priv: SimPrivileged) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+def food_grid(
+    priv: SimPrivileged,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Top-down ground-truth food mask over the bowl.
 
     Returns mask (H, W) bool, surface height (H, W) [m] (world z of the top of the food, NaN where
@@ -282,7 +285,10 @@ class ScriptedExpert:
 
     def _handle_safe_pitch(self, p: NDArray[np.float64], pitch: float, priv: SimPrivileged) -> float:
         for _ in range(30):
-            if spoon_clearance(tip_pose(p, self._u, pitch), priv.bowl, priv.bowl_origin_m, "handle") >= HANDLE_CLEARANCE_M:
+            if (
+                spoon_clearance(tip_pose(p, self._u, pitch), priv.bowl, priv.bowl_origin_m, "handle")
+                >= HANDLE_CLEARANCE_M
+            ):
                 break
             pitch += np.deg2rad(1.5)
         return pitch
@@ -310,7 +316,9 @@ class ScriptedExpert:
         # between waypoints too: tip the dish further down where the handle would come too near
         # the rim, changing that correction by at most MAX_PITCH_STEP_RAD a tick
         extra = self._handle_safe_pitch(p, pitch, priv) - pitch
-        self._extra_pitch = float(np.clip(extra, self._extra_pitch - MAX_PITCH_STEP_RAD, self._extra_pitch + MAX_PITCH_STEP_RAD))
+        self._extra_pitch = float(
+            np.clip(extra, self._extra_pitch - MAX_PITCH_STEP_RAD, self._extra_pitch + MAX_PITCH_STEP_RAD)
+        )
         T = tip_pose(p, self._u, pitch + self._extra_pitch)
         q_near = self._q_prev if self._q_prev is not None else obs.q
         try:
@@ -325,10 +333,9 @@ class ScriptedExpert:
         wps = self._plan
         if t_rel >= wps[-1].t:
             return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
-        for a, b in zip(wps[:-1], wps[1:], strict=True):
+        for a, b in itertools.pairwise(wps):
             if t_rel < b.t:
                 s = (t_rel - a.t) / max(b.t - a.t, 1e-9)
                 s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at each waypoint
                 return a.p + s * (b.p - a.p), a.pitch_rad + s * (b.pitch_rad - a.pitch_rad), b.phase
         return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
-

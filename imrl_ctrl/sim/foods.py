@@ -43,7 +43,9 @@ class ParticleSet:
         return int(self.radii_m.shape[0])
 
 
-def place_particles(food: FoodConfig, bowl: BowlGeometry, fill_fraction: float, rng: np.random.Generator) -> ParticleSet:
+def place_particles(
+    food: FoodConfig, bowl: BowlGeometry, fill_fraction: float, rng: np.random.Generator
+) -> ParticleSet:
     """Fill the bowl cavity up to ``fill_fraction`` of its depth with particles on a jittered
     cubic lattice (they settle under gravity before the first scoop).
 
@@ -81,7 +83,7 @@ def place_particles(food: FoodConfig, bowl: BowlGeometry, fill_fraction: float, 
     density = np.full(n, food.density_resolved)
     solid = np.zeros(n, dtype=bool)
     if food.solids is not None:
-        solid = rng.random(n) < food.solids.fraction
+        solid = np.asarray(rng.random(n) < food.solids.fraction)
         radii[solid] = food.solids.particle_radius_m
         rgba[solid] = food.solids.color_rgba
         friction[solid] = food.solids.friction
@@ -103,7 +105,9 @@ class Cohesion:
     particle's weight. Forces are equal and opposite (momentum is conserved).
     """
 
-    def __init__(self, strength: float, range_factor: float, radii_m: NDArray[np.float64], masses_kg: NDArray[np.float64]):
+    def __init__(
+        self, strength: float, range_factor: float, radii_m: NDArray[np.float64], masses_kg: NDArray[np.float64]
+    ):
         self.strength = strength
         self.range_factor = range_factor
         self.radii = radii_m

@@ -43,8 +43,10 @@ def in_spoon(
     r = radii_m
     lo, hi = SPOON_DISH_MIN_M, SPOON_DISH_MAX_M
     over = (
-        (local[:, 1] >= lo[1] - 0.5 * r) & (local[:, 1] <= hi[1] + 0.5 * r)
-        & (local[:, 2] >= lo[2] - 0.5 * r) & (local[:, 2] <= hi[2] + 0.5 * r)
+        (local[:, 1] >= lo[1] - 0.5 * r)
+        & (local[:, 1] <= hi[1] + 0.5 * r)
+        & (local[:, 2] >= lo[2] - 0.5 * r)
+        & (local[:, 2] <= hi[2] + 0.5 * r)
     )
     height = (local[:, 0] >= lo[0] - 0.5 * r) & (local[:, 0] <= lo[0] + 4.0 * r)
     resting = np.linalg.norm(velocities_m_s, axis=1) < RESTING_SPEED_M_S
@@ -52,7 +54,10 @@ def in_spoon(
 
 
 def in_bowl(
-    positions_m: NDArray[np.float64], radii_m: NDArray[np.float64], bowl: BowlGeometry, bowl_origin_m: NDArray[np.float64]
+    positions_m: NDArray[np.float64],
+    radii_m: NDArray[np.float64],
+    bowl: BowlGeometry,
+    bowl_origin_m: NDArray[np.float64],
 ) -> NDArray[np.bool_]:
     """Particles over the bowl's footprint (inside its outer wall, the rim included) and above the table."""
     local = positions_m - bowl_origin_m
@@ -116,10 +121,19 @@ def score_scoop(
     else:
         outcome = "success"
     return ScoopResult(
-        index=index, scooped_count=n_scooped, scooped_fraction=n_scooped * volume_each_m3 / bowl_volume_m3,
-        spilled_count=spilled, spill=bool(spill), enough=bool(enough), completed=bool(completed),
-        max_spoon_bowl_force_n=float(max_spoon_bowl_force_n), arm_contact=bool(arm_contact),
-        collision=bool(collision), success=bool(success), outcome=outcome, duration_s=float(duration_s),
+        index=index,
+        scooped_count=n_scooped,
+        scooped_fraction=n_scooped * volume_each_m3 / bowl_volume_m3,
+        spilled_count=spilled,
+        spill=bool(spill),
+        enough=bool(enough),
+        completed=bool(completed),
+        max_spoon_bowl_force_n=float(max_spoon_bowl_force_n),
+        arm_contact=bool(arm_contact),
+        collision=bool(collision),
+        success=bool(success),
+        outcome=outcome,
+        duration_s=float(duration_s),
         policy_phase=policy_phase,
     )
 

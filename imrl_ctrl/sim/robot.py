@@ -17,8 +17,14 @@ from imrl_ctrl.types import JOINT_NAMES
 N_JOINTS = 6
 ARM_GEOMS = frozenset(
     {
-        "shoulder_geom", "shoulder_housing_geom", "upper_arm_geom", "elbow_geom",
-        "forearm_geom", "wrist_1_geom", "wrist_2_geom", "wrist_3_geom",
+        "shoulder_geom",
+        "shoulder_housing_geom",
+        "upper_arm_geom",
+        "elbow_geom",
+        "forearm_geom",
+        "wrist_1_geom",
+        "wrist_2_geom",
+        "wrist_3_geom",
     }
 )
 SPOON_GEOMS = frozenset(

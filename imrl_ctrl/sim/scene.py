@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from imrl_ctrl.config import BowlConfig, FoodConfig, SimConfig
 from imrl_ctrl.sim.bowls import BowlGeometry, add_bowl_to_body, make_bowl
 from imrl_ctrl.sim.foods import Cohesion, ParticleSet, place_particles
-from imrl_ctrl.sim.robot import ARM_GEOMS, SPOON_GEOMS, N_JOINTS, RobotModel
+from imrl_ctrl.sim.robot import ARM_GEOMS, N_JOINTS, SPOON_GEOMS, RobotModel
 
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets"
 ENV_CONTYPE, ENV_CONAFFINITY = 1, 6
@@ -93,14 +93,23 @@ class World:
         wb.add_light(name="top", pos=[0.0, -0.3, 1.2], dir=[0, 0, -1], diffuse=[0.5, 0.5, 0.5], castshadow=False)
         table_z = sim.table_height_m
         wb.add_geom(
-            name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.6, 0.02],
-            pos=[0.0, -0.2, table_z - 0.02], rgba=[0.55, 0.42, 0.3, 1.0],
-            contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY, friction=[0.8, 0.005, 0.0001],
+            name="table",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.6, 0.6, 0.02],
+            pos=[0.0, -0.2, table_z - 0.02],
+            rgba=[0.55, 0.42, 0.3, 1.0],
+            contype=ENV_CONTYPE,
+            conaffinity=ENV_CONAFFINITY,
+            friction=[0.8, 0.005, 0.0001],
         )
         bowl_body = wb.add_body(name="bowl", pos=self.bowl_origin_m.tolist())
         add_bowl_to_body(
-            bowl_body, self.bowl, contype=ENV_CONTYPE, conaffinity=ENV_CONAFFINITY,
-            friction=(0.5, 0.005, 0.0001), rgba=self.scene.bowl.color_rgba,
+            bowl_body,
+            self.bowl,
+            contype=ENV_CONTYPE,
+            conaffinity=ENV_CONAFFINITY,
+            friction=(0.5, 0.005, 0.0001),
+            rgba=self.scene.bowl.color_rgba,
         )
         target = self.bowl_origin_m + np.array([0.0, 0.0, self.bowl.inner_bottom_z_m])
         eye = self.bowl_origin_m + np.array([0.0, -0.28, 0.42])
@@ -111,17 +120,27 @@ class World:
             b = wb.add_body(name=f"food_{i}")
             for axis, nm in zip(np.eye(3), "xyz", strict=True):
                 b.add_joint(
-                    name=f"food_{i}_{nm}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis.tolist(),
+                    name=f"food_{i}_{nm}",
+                    type=mujoco.mjtJoint.mjJNT_SLIDE,
+                    axis=axis.tolist(),
                     damping=self.scene.food.joint_damping,
                 )
             r = float(p.radii_m[i])
             mass = float(p.density[i] * 4.0 / 3.0 * np.pi * r**3)
             condim = 1 if p.friction[i] == 0.0 else 3
             b.add_geom(
-                name=f"food_{i}_geom", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[r, 0, 0],
-                mass=mass, rgba=p.rgba[i].tolist(), contype=FOOD_CONTYPE, conaffinity=FOOD_CONAFFINITY,
-                condim=condim, friction=[float(p.friction[i]), 0.005, 0.0001],
-                solref=list(_FOOD_SOLREF), solimp=list(_FOOD_SOLIMP), priority=1,
+                name=f"food_{i}_geom",
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                size=[r, 0, 0],
+                mass=mass,
+                rgba=p.rgba[i].tolist(),
+                contype=FOOD_CONTYPE,
+                conaffinity=FOOD_CONAFFINITY,
+                condim=condim,
+                friction=[float(p.friction[i]), 0.005, 0.0001],
+                solref=list(_FOOD_SOLREF),
+                solimp=list(_FOOD_SOLIMP),
+                priority=1,
             )
             bodies.append(i)
             geoms.append(i)
@@ -168,7 +187,7 @@ class World:
         """Let the food settle with the robot holding its current position."""
         q = self.robot.q(self.data)
         self.robot.set_servo(self.data, q, np.zeros(N_JOINTS))
-        for _ in range(int(round(seconds / self.dt))):
+        for _ in range(round(seconds / self.dt)):
             self.step()
 
     # --- food ---------------------------------------------------------------------------------------

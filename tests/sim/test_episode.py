@@ -18,11 +18,13 @@ pytestmark = pytest.mark.sim
 
 
 def _run(food: str, scoops: int, seed: int = 0, fill: float = 0.5, realtime: bool = False):
-    cfg = load_run("default", {"food": food, "scoops": scoops, "seed": seed, "fill_fraction": fill,
-                               "realtime": realtime})
+    cfg = load_run(
+        "default", {"food": food, "scoops": scoops, "seed": seed, "fill_fraction": fill, "realtime": realtime}
+    )
     tel = Telemetry()
-    res = run_scoops(cfg, load_bowl(cfg.bowl), load_food(food), load_robot(), ScriptedExpert(0.1, seed), tel,
-                     frames=False)
+    res = run_scoops(
+        cfg, load_bowl(cfg.bowl), load_food(food), load_robot(), ScriptedExpert(0.1, seed), tel, frames=False
+    )
     return res, tel
 
 
@@ -55,7 +57,7 @@ def test_same_seed_same_result() -> None:
     b, tb = _run("water", 1, seed=3, fill=0.3)
     assert [r.as_dict() for r in a.scoops] == [r.as_dict() for r in b.scoops]
     np.testing.assert_array_equal(ta.column("q_measured"), tb.column("q_measured"))
-    c, tc = _run("water", 1, seed=4, fill=0.3)
+    _, tc = _run("water", 1, seed=4, fill=0.3)
     assert not np.array_equal(ta.column("q_measured"), tc.column("q_measured"))
 
 

@@ -70,8 +70,10 @@ def test_required_sites_cameras_and_spoon_volume(model: mujoco.MjModel) -> None:
     assert model.camera("wrist_cam").id >= 0
     assert 8e-6 < SPOON_VOLUME_M3 < 10e-6  # about 9 ml
     # link masses from UR's published UR3e figures
-    masses = [model.body(n).mass[0] for n in ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
-                                             "wrist_2_link", "wrist_3_link")]
+    masses = [
+        model.body(n).mass[0]
+        for n in ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+    ]
     np.testing.assert_allclose(masses, [1.98, 3.4445, 1.437, 0.871, 0.805, 0.261])
 
 

@@ -34,6 +34,9 @@ from policies.geometry import EmptyMaskError, scoop_point
 
 GRID_M = 0.002  # food mask cell size [m]
 DISH_LEN_M = 0.0445  # dish back wall to tip [m]
+DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
+ROOM_BEHIND_M = 0.045  # free chord behind the scoop point, for the dish at entry [m]
+ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall margin [m]
 DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
 MAX_PITCH_STEP_RAD = np.deg2rad(1.5)
@@ -89,6 +92,20 @@ def spoon_clearance(
     return float(np.min(dist - radii))
 
 
+def room_along(
+    bowl: BowlGeometry, xy: NDArray[np.float64], u_xy: NDArray[np.float64], length_m: float, half_width_m: float
+) -> NDArray[np.bool_]:
+    """For points xy (..., 2) in the bowl frame [m]: does a strip of half width half_width_m [m],
+    from each point along the unit direction u_xy for length_m [m], lie inside the inner wall?"""
+    ok = np.ones(xy.shape[:-1], dtype=bool)
+    side = np.array([-u_xy[1], u_xy[0]])
+    for w in (-half_width_m, 0.0, half_width_m):
+        for s in np.linspace(0.0, length_m, 12):
+            pts = (xy + s * u_xy + w * side).reshape(-1, 2)
+            ok &= bowl.inner_boundary_distance(pts).reshape(ok.shape) >= 0.0
+    return ok
+
+
 def chord(bowl: BowlGeometry, p_xy: NDArray[np.float64], u_xy: NDArray[np.float64]) -> tuple[float, float]:
     """Where the line p + s u (bowl frame, [m]) crosses the inner wall: (s_near < 0 < s_far) [m]."""
     s = np.arange(-0.3, 0.3, 0.0005)
@@ -122,9 +139,9 @@ class Style:
 
 
 STYLES: dict[str, Style] = {
-    "granular": Style(25.0, 2.0, -8.0, 0.014, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
+    "granular": Style(25.0, 2.0, -8.0, 0.016, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
     "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
-    "semi_solid": Style(35.0, 2.0, -10.0, 0.014, 0.040, 1.5, 1.2, 1.6, 1.0, 1.4),
+    "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.040, 1.5, 1.2, 1.6, 1.0, 1.4),
     "mixture": Style(22.0, 0.0, -8.0, 0.013, 0.042, 1.5, 1.2, 1.4, 1.0, 1.8),
 }
 
@@ -216,18 +233,21 @@ class ScriptedExpert:
         rng = self.rng
         bowl, origin = priv.bowl, priv.bowl_origin_m
         style = STYLES[priv.food.property]
+        # direction: 45 deg off the radial line from the robot base (straight out along it the
+        # wrist comes too close to the base axis), with the operator's variation
+        ang = np.arctan2(origin[1], origin[0]) + np.deg2rad(self.heading_offset_deg + rng.uniform(-8.0, 8.0))
+        u = np.array([np.cos(ang), np.sin(ang), 0.0])
+        self._u = u
         mask, height, centres, fits = food_grid(priv)
+        # the scoop point must leave room for the dish behind it and a short drag ahead of it
+        fits &= room_along(bowl, centres - origin[:2], -u[:2], ROOM_BEHIND_M, DISH_HALF_WIDTH_M)
+        fits &= room_along(bowl, centres - origin[:2], u[:2], ROOM_AHEAD_M, DISH_HALF_WIDTH_M)
         try:
             sp = scoop_point(mask, r=9, m=4.0, valid=fits)
         except EmptyMaskError as err:
             raise EmptyMaskError(f"the expert cannot scoop: {err}") from None
         self.margin_relaxed = sp.margin_relaxed
         p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)
-        # direction: 45 deg off the radial line from the robot base (straight out along it the
-        # wrist comes too close to the base axis), with the operator's variation
-        ang = np.arctan2(origin[1], origin[0]) + np.deg2rad(self.heading_offset_deg + rng.uniform(-8.0, 8.0))
-        u = np.array([np.cos(ang), np.sin(ang), 0.0])
-        self._u = u
         drag = style.drag_len_m * rng.uniform(0.9, 1.1)
         pitch_in = np.deg2rad(style.entry_pitch_deg + rng.uniform(-3.0, 3.0))
         pitch_end = np.deg2rad(style.drag_end_pitch_deg)
@@ -238,32 +258,45 @@ class ScriptedExpert:
         s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
         probe_z = origin[2] + bowl.inner_bottom_z_m + 0.010  # as deep as the spoon ever goes
 
+        z_rim = origin[2] + bowl.rim_height_m
+        pitch_carry = np.deg2rad(style.carry_pitch_deg)
+
         def clear(s: float, pitch: float) -> bool:
             T = tip_pose(np.array([*(p_xy + s * u[:2]), probe_z]), u, pitch)
             return spoon_clearance(T, bowl, origin, part="dish") >= DISH_CLEARANCE_M
+
+        def clear_rising(s: float) -> bool:
+            """The dish clears the wall all along the scoop-up from the end of the drag."""
+            for f in (0.0, 0.25, 0.5, 0.75, 1.0):
+                xy = p_xy + (s - 0.004 * f) * u[:2]
+                T = tip_pose(np.array([*xy, probe_z + f * (z_rim + 0.012 - probe_z)]), u,
+                             pitch_end + f * (pitch_carry - pitch_end))
+                if spoon_clearance(T, bowl, origin, part="dish") < DISH_CLEARANCE_M:
+                    return False
+            return True
 
         # move the entry forward until the whole spoon clears the bowl there, and the exit back
         # until the levelled dish (its corners too: the wall is round) clears the far wall
         while not clear(s_in, pitch_in) and s_in < s_far - 0.02:
             s_in += 0.001
         s_out = min(s_in + drag, s_far - FAR_WALL_M)
-        while not clear(s_out, pitch_end) and s_out > s_in + 0.01:
+        while not clear_rising(s_out) and s_out > s_in + 0.01:
             s_out -= 0.001
         entry_xy = p_xy + s_in * u[:2]
         exit_xy = p_xy + max(s_out, s_in + 0.01) * u[:2]
         self.scoop_point_xy = p_xy
-        # the food surface along the path (median height of the food within 12 mm of the drag
+        # the food surface along the path (40th percentile of the food height within 12 mm of the drag
         # segment), and the depth below it
         seg = exit_xy - entry_xy
         lam = np.clip(((centres - entry_xy) @ seg) / max(float(seg @ seg), 1e-12), 0.0, 1.0)
         dist = np.linalg.norm(centres - (entry_xy + lam[..., None] * seg), axis=-1)
         corridor = (dist < 0.012) & mask
-        surface = float(np.median(height[corridor])) if corridor.any() else float(np.nanmax(height))
+        surface = float(np.percentile(height[corridor], 40)) if corridor.any() else float(np.nanmax(height))
         floor = origin[2] + bowl.inner_bottom_z_m
-        depth = style.depth_m * rng.uniform(0.85, 1.15)
-        z_scoop = max(surface - depth, floor + 0.006)
-        z_rim = origin[2] + bowl.rim_height_m
-        pitch_carry = np.deg2rad(style.carry_pitch_deg)
+        # deeper as the bowl empties: the food settles into a thinner layer that must be undercut
+        fullness = float(np.clip((surface - floor) / bowl.config.depth_m, 0.0, 1.0))
+        depth = style.depth_m * (1.0 + 0.5 * (1.0 - fullness)) * rng.uniform(0.85, 1.15)
+        z_scoop = max(surface - depth, floor + 0.005)
         ts = rng.uniform(0.92, 1.08)
         t = 0.0
         tip_now = fk_tool0(obs.q) @ T_TOOL0_TIP

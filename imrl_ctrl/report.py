@@ -35,7 +35,8 @@ def scoop_table(scoops: list[ScoopResult], metrics: RunMetrics | None) -> str:
 def write_contact_sheet(
     frames: list[tuple[str, dict[str, NDArray[np.uint8]]]], path: Path, max_columns: int = 12
 ) -> Path | None:
-    """A grid: wrist camera on top, environment camera below, one column per captured moment."""
+    """A grid: wrist camera on top, environment camera below, one column per captured moment
+    (with more moments than ``max_columns``, the held spoon of each scoop, evenly spread)."""
     if not frames:
         return None
     import matplotlib
@@ -43,7 +44,10 @@ def write_contact_sheet(
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    frames = frames[:max_columns]
+    if len(frames) > max_columns:  # many scoops: one column per scoop (the spoon, held), evenly spread
+        held = [f for f in frames if "held" in f[0]] or frames
+        pick = np.linspace(0, len(held) - 1, min(max_columns, len(held))).round().astype(int)
+        frames = [held[i] for i in sorted(set(pick.tolist()))]
     n = len(frames)
     fig, axes = plt.subplots(2, n, figsize=(2.2 * n, 4.6), squeeze=False)
     for j, (label, imgs) in enumerate(frames):

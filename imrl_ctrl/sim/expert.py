@@ -30,10 +30,12 @@ from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.sim.robot import T_TOOL0_DISH, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
-from policies.geometry import EmptyMaskError, scoop_point
+from policies.geometry import EmptyMaskError, ScoopPoint, scoop_point
 
 GRID_M = 0.002  # food mask cell size [m]
 DISH_LEN_M = 0.0445  # dish back wall to tip [m]
+THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop [m]
+HEADING_OFFSETS_DEG = (25.0, 45.0, 65.0, 85.0)  # scoop headings off the radial line from the base [deg]
 DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
 ROOM_BEHIND_M = 0.045  # free chord behind the scoop point, for the dish at entry [m]
 ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall margin [m]
@@ -148,12 +150,23 @@ STYLES: dict[str, Style] = {
 
 @dataclass(frozen=True)
 class Waypoint:
-    """Spoon tip at ``p`` (3,) [m] (world), dish pitch ``pitch_rad``, reached at ``t`` [s] after plan start."""
+    """Spoon tip at ``p`` (3,) [m] (world), dish pitch ``pitch_rad`` and heading ``yaw_rad`` (of the
+    dish's forward axis in the horizontal plane), reached at ``t`` [s] after plan start."""
 
     t: float
     p: NDArray[np.float64]
     pitch_rad: float
     phase: str
+    yaw_rad: float = 0.0
+
+    @property
+    def u(self) -> NDArray[np.float64]:
+        return heading(self.yaw_rad)
+
+
+def heading(yaw_rad: float) -> NDArray[np.float64]:
+    """Horizontal unit vector (3,) at angle yaw_rad from the base x axis."""
+    return np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
 
 
 def tip_pose(p: NDArray[np.float64], u: NDArray[np.float64], pitch_rad: float) -> NDArray[np.float64]:
@@ -216,7 +229,8 @@ class ScriptedExpert:
         self._t0 = 0.0
         self._q_prev: NDArray[np.float64] | None = None
         self._extra_pitch = 0.0
-        self._u = np.array([0.0, -1.0, 0.0])
+        self.heading_used_deg = heading_offset_deg
+        self.thin_food = False
         self.scoop_point_xy: NDArray[np.float64] | None = None
         self.margin_relaxed = False
 
@@ -233,19 +247,35 @@ class ScriptedExpert:
         rng = self.rng
         bowl, origin = priv.bowl, priv.bowl_origin_m
         style = STYLES[priv.food.property]
-        # direction: 45 deg off the radial line from the robot base (straight out along it the
-        # wrist comes too close to the base axis), with the operator's variation
-        ang = np.arctan2(origin[1], origin[0]) + np.deg2rad(self.heading_offset_deg + rng.uniform(-8.0, 8.0))
-        u = np.array([np.cos(ang), np.sin(ang), 0.0])
-        self._u = u
-        mask, height, centres, fits = food_grid(priv)
-        # the scoop point must leave room for the dish behind it and a short drag ahead of it
-        fits &= room_along(bowl, centres - origin[:2], -u[:2], ROOM_BEHIND_M, DISH_HALF_WIDTH_M)
-        fits &= room_along(bowl, centres - origin[:2], u[:2], ROOM_AHEAD_M, DISH_HALF_WIDTH_M)
-        try:
-            sp = scoop_point(mask, r=9, m=4.0, valid=fits)
-        except EmptyMaskError as err:
-            raise EmptyMaskError(f"the expert cannot scoop: {err}") from None
+        # heading: the operator scoops along one of several headings 0-90 deg off the radial line
+        # from the robot base (straight out along it the wrist comes too close to the base axis):
+        # the one whose scoop point has the densest food, ties to the nearest to 45 deg
+        mask, height, centres, fits0 = food_grid(priv)
+        # search where the food lies thick (a single layer on the floor barely fills a spoon);
+        # only when nowhere is thick does the search fall back to all food (and says so)
+        floor_z = origin[2] + bowl.inner_bottom_z_m
+        thick = mask & (np.nan_to_num(height, nan=floor_z) - floor_z > THICK_FOOD_M)
+        self.thin_food = not thick.any()
+        search_mask = mask if self.thin_food else thick
+        radial = float(np.arctan2(origin[1], origin[0]))
+        best: tuple[float, float, float, ScoopPoint] | None = None
+        for off in sorted(HEADING_OFFSETS_DEG, key=lambda o: abs(o - self.heading_offset_deg)):
+            yaw = radial + np.deg2rad(off + rng.uniform(-5.0, 5.0))
+            u_try = heading(yaw)
+            # the scoop point must leave room for the dish behind it and a short drag ahead of it
+            fits = fits0 & room_along(bowl, centres - origin[:2], -u_try[:2], ROOM_BEHIND_M, DISH_HALF_WIDTH_M)
+            fits &= room_along(bowl, centres - origin[:2], u_try[:2], ROOM_AHEAD_M, DISH_HALF_WIDTH_M)
+            try:
+                cand = scoop_point(search_mask, r=9, m=4.0, valid=fits)
+            except EmptyMaskError:
+                continue
+            score = cand.density - (0.5 if cand.margin_relaxed else 0.0)
+            if best is None or score > best[0] + 1e-6:
+                best = (score, yaw, off, cand)
+        if best is None:
+            raise EmptyMaskError("the expert cannot scoop: no food where the spoon fits along any heading")
+        _, yaw, self.heading_used_deg, sp = best
+        u = heading(yaw)
         self.margin_relaxed = sp.margin_relaxed
         p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)
         drag = style.drag_len_m * rng.uniform(0.9, 1.1)
@@ -269,8 +299,11 @@ class ScriptedExpert:
             """The dish clears the wall all along the scoop-up from the end of the drag."""
             for f in (0.0, 0.25, 0.5, 0.75, 1.0):
                 xy = p_xy + (s - 0.004 * f) * u[:2]
-                T = tip_pose(np.array([*xy, probe_z + f * (z_rim + 0.012 - probe_z)]), u,
-                             pitch_end + f * (pitch_carry - pitch_end))
+                T = tip_pose(
+                    np.array([*xy, probe_z + f * (z_rim + 0.012 - probe_z)]),
+                    u,
+                    pitch_end + f * (pitch_carry - pitch_end),
+                )
                 if spoon_clearance(T, bowl, origin, part="dish") < DISH_CLEARANCE_M:
                     return False
             return True
@@ -300,12 +333,13 @@ class ScriptedExpert:
         ts = rng.uniform(0.92, 1.08)
         t = 0.0
         tip_now = fk_tool0(obs.q) @ T_TOOL0_TIP
-        wps = [Waypoint(0.0, tip_now[:3, 3], self._pitch_of(tip_now), "start")]
+        fwd = tip_now[:3, 2]
+        wps = [Waypoint(0.0, tip_now[:3, 3], self._pitch_of(tip_now), "start", float(np.arctan2(fwd[1], fwd[0])))]
 
         def add(dt: float, xy: NDArray[np.float64], z: float, pitch: float, phase: str) -> None:
             nonlocal t
             t += dt * ts
-            wps.append(Waypoint(t, np.array([xy[0], xy[1], z]), float(pitch), phase))
+            wps.append(Waypoint(t, np.array([xy[0], xy[1], z]), float(pitch), phase, float(yaw)))
 
         add(style.approach_s, entry_xy, z_rim + 0.03, pitch_in, "approach")
         add(style.descend_s, entry_xy, z_scoop + 0.002, pitch_in, "descend")
@@ -314,14 +348,15 @@ class ScriptedExpert:
         add(style.lift_s, exit_xy - 0.01 * u[:2], z_rim + 0.10, pitch_carry, "lift")
         # where a waypoint brings the handle or wrist too near the rim, plan the dish tipped
         # further down there (the handle steepens and rises), so the motion stays smooth
-        return [Waypoint(w.t, w.p, self._handle_safe_pitch(w.p, w.pitch_rad, priv), w.phase) for w in wps]
+        return [
+            Waypoint(w.t, w.p, self._handle_safe_pitch(w.p, w.u, w.pitch_rad, priv), w.phase, w.yaw_rad) for w in wps
+        ]
 
-    def _handle_safe_pitch(self, p: NDArray[np.float64], pitch: float, priv: SimPrivileged) -> float:
+    def _handle_safe_pitch(
+        self, p: NDArray[np.float64], u: NDArray[np.float64], pitch: float, priv: SimPrivileged
+    ) -> float:
         for _ in range(30):
-            if (
-                spoon_clearance(tip_pose(p, self._u, pitch), priv.bowl, priv.bowl_origin_m, "handle")
-                >= HANDLE_CLEARANCE_M
-            ):
+            if spoon_clearance(tip_pose(p, u, pitch), priv.bowl, priv.bowl_origin_m, "handle") >= HANDLE_CLEARANCE_M:
                 break
             pitch += np.deg2rad(1.5)
         return pitch
@@ -345,14 +380,15 @@ class ScriptedExpert:
             self._t0 = obs.t
             self._q_prev = obs.q.copy()
         t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
-        p, pitch, phase = self._interpolate(t_rel)
+        p, pitch, yaw, phase = self._interpolate(t_rel)
+        u = heading(yaw)
         # between waypoints too: tip the dish further down where the handle would come too near
         # the rim, changing that correction by at most MAX_PITCH_STEP_RAD a tick
-        extra = self._handle_safe_pitch(p, pitch, priv) - pitch
+        extra = self._handle_safe_pitch(p, u, pitch, priv) - pitch
         self._extra_pitch = float(
             np.clip(extra, self._extra_pitch - MAX_PITCH_STEP_RAD, self._extra_pitch + MAX_PITCH_STEP_RAD)
         )
-        T = tip_pose(p, self._u, pitch + self._extra_pitch)
+        T = tip_pose(p, u, pitch + self._extra_pitch)
         q_near = self._q_prev if self._q_prev is not None else obs.q
         try:
             q = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)
@@ -362,13 +398,21 @@ class ScriptedExpert:
         done = t_rel - self.period_s >= self.plan_duration_s
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="hold" if done else phase, done=done)
 
-    def _interpolate(self, t_rel: float) -> tuple[NDArray[np.float64], float, str]:
+    def _interpolate(self, t_rel: float) -> tuple[NDArray[np.float64], float, float, str]:
+        """Tip position (3,) [m], pitch [rad], yaw [rad] and phase of the plan at t_rel [s]."""
         wps = self._plan
-        if t_rel >= wps[-1].t:
-            return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
+        last = wps[-1]
+        if t_rel >= last.t:
+            return last.p, last.pitch_rad, last.yaw_rad, last.phase
         for a, b in itertools.pairwise(wps):
             if t_rel < b.t:
                 s = (t_rel - a.t) / max(b.t - a.t, 1e-9)
                 s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at each waypoint
-                return a.p + s * (b.p - a.p), a.pitch_rad + s * (b.pitch_rad - a.pitch_rad), b.phase
-        return wps[-1].p, wps[-1].pitch_rad, wps[-1].phase
+                dyaw = (b.yaw_rad - a.yaw_rad + np.pi) % (2 * np.pi) - np.pi  # the short way round
+                return (
+                    a.p + s * (b.p - a.p),
+                    a.pitch_rad + s * (b.pitch_rad - a.pitch_rad),
+                    a.yaw_rad + s * dyaw,
+                    b.phase,
+                )
+        return last.p, last.pitch_rad, last.yaw_rad, last.phase

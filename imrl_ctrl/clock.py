@@ -33,21 +33,25 @@ class Steppable(Protocol):
 
 
 class SimClock:
-    """Simulated time: ``sleep_until(t)`` steps the world until its time reaches ``t``.
+    """Simulated time: ``sleep_until(t)`` moves the clock to ``t`` and steps the world to it.
 
-    With several policy/servo events in one physics step the world is stepped only once; a
-    deadline that is not a multiple of the physics step rounds up to the next step.
+    The world steps whenever its time is more than half a physics step behind the clock, so a
+    physics step that is a multiple of the servo period (physics at a divisor of the servo rate)
+    steps on every n-th tick, and a smaller one steps several times per tick. ``now()`` is the
+    clock's own (servo) time, so a deadline is met exactly in simulation.
     """
 
     def __init__(self, world: Steppable) -> None:
         self._world = world
-        self._eps = world.dt * 1e-6
+        self._t = world.time
+        self._half = world.dt * 0.5
 
     def now(self) -> float:
-        return self._world.time
+        return self._t
 
     def sleep_until(self, t: float) -> None:
-        while self._world.time < t - self._eps:
+        self._t = max(self._t, t)
+        while self._world.time < self._t - self._half - 1e-12:
             self._world.step()
 
 

@@ -175,7 +175,7 @@ class MetricsConfig(_Strict):
 class SimConfig(_Strict):
     """Physics settings (configs/run/*.yaml ``sim:``). Defaults from the measured facts in DESIGN.md."""
 
-    physics_dt_s: float = Field(default=0.002, gt=0, le=0.01)
+    physics_dt_s: float = Field(default=0.004, gt=0, le=0.01)
     settle_s: float = Field(default=0.4, ge=0, description="food settles this long before the first scoop [s]")
     render_size_px: int = Field(default=128, ge=32, le=1024)
     bowl_position_m: tuple[float, float] = (0.15, -0.30)

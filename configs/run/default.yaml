@@ -10,7 +10,7 @@ realtime: false
 robot: ur3e
 scoop_timeout_s: 12.0
 sim:
-  physics_dt_s: 0.002        # 500 Hz, one step per servo tick
+  physics_dt_s: 0.004        # physics at 250 Hz, every 2nd servo tick (DESIGN: same outcome as 0.002, half the cost)
   settle_s: 0.4              # food settles before the first scoop
   render_size_px: 128
   bowl_position_m: [0.15, -0.30]

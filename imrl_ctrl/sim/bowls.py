@@ -231,6 +231,12 @@ class BowlGeometry:
             out[outside] = -dist
         return np.asarray(out)
 
+    def inside_inner_xy(self, points_xy: object) -> BoolArray:
+        """Whether points (N, 2) [m] lie inside (or on) the inner wall in the xy plane: the sign of
+        ``inner_boundary_distance`` without computing the distance outside (much cheaper)."""
+        p = _as_points(points_xy, 2, "points_xy")
+        return np.asarray((self.inner_apothem_m - p @ self.edge_normals.T).min(axis=1) >= 0.0)
+
     def inside_cavity(self, points_m: object) -> BoolArray:
         """(N,) bool: points (N, 3) [m] strictly inside the empty food cavity.
 

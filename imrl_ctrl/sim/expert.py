@@ -99,19 +99,19 @@ def room_along(
 ) -> NDArray[np.bool_]:
     """For points xy (..., 2) in the bowl frame [m]: does a strip of half width half_width_m [m],
     from each point along the unit direction u_xy for length_m [m], lie inside the inner wall?"""
-    ok = np.ones(xy.shape[:-1], dtype=bool)
     side = np.array([-u_xy[1], u_xy[0]])
-    for w in (-half_width_m, 0.0, half_width_m):
-        for s in np.linspace(0.0, length_m, 12):
-            pts = (xy + s * u_xy + w * side).reshape(-1, 2)
-            ok &= bowl.inner_boundary_distance(pts).reshape(ok.shape) >= 0.0
-    return ok
+    offsets = np.array(
+        [s * u_xy + w * side for w in (-half_width_m, 0.0, half_width_m) for s in np.linspace(0.0, length_m, 12)]
+    )
+    pts = xy.reshape(1, -1, 2) + offsets[:, None, :]  # (36, P, 2): one vectorised distance query
+    inside = bowl.inside_inner_xy(pts.reshape(-1, 2)).reshape(pts.shape[:2])
+    return np.asarray(inside.all(axis=0).reshape(xy.shape[:-1]))
 
 
 def chord(bowl: BowlGeometry, p_xy: NDArray[np.float64], u_xy: NDArray[np.float64]) -> tuple[float, float]:
     """Where the line p + s u (bowl frame, [m]) crosses the inner wall: (s_near < 0 < s_far) [m]."""
     s = np.arange(-0.3, 0.3, 0.0005)
-    inside = bowl.inner_boundary_distance(p_xy[None, :] + s[:, None] * u_xy[None, :]) >= 0.0
+    inside = bowl.inside_inner_xy(p_xy[None, :] + s[:, None] * u_xy[None, :])
     zero = int(np.argmin(np.abs(s)))
     if not inside[zero]:
         raise ValueError("the scoop point lies outside the bowl")
@@ -230,7 +230,7 @@ class ScriptedExpert:
         self._q_prev: NDArray[np.float64] | None = None
         self._extra_pitch = 0.0
         self.heading_used_deg = heading_offset_deg
-        self.thin_food = False
+        self.relaxed = ""  # which fallback of the scoop-point search found the last point
         self.scoop_point_xy: NDArray[np.float64] | None = None
         self.margin_relaxed = False
 
@@ -243,6 +243,35 @@ class ScriptedExpert:
         self.scoop_point_xy = None
 
     # --- planning ------------------------------------------------------------------------------
+    @staticmethod
+    def _best_heading(
+        bowl: BowlGeometry,
+        origin: NDArray[np.float64],
+        centres: NDArray[np.float64],
+        candidates: NDArray[np.bool_],
+        search_mask: NDArray[np.bool_],
+        yaws: list[float],
+        need_room: bool,
+    ) -> tuple[float, ScoopPoint] | None:
+        """The heading (and its scoop point) whose point has the densest food; earlier yaws win ties."""
+        best: tuple[float, float, ScoopPoint] | None = None
+        for yaw in yaws:
+            u = heading(yaw)[:2]
+            fits = candidates.copy()
+            if need_room:
+                cells = centres[fits] - origin[:2]  # only the candidates: the check costs per point
+                room = room_along(bowl, cells, -u, ROOM_BEHIND_M, DISH_HALF_WIDTH_M)
+                room &= room_along(bowl, cells, u, ROOM_AHEAD_M, DISH_HALF_WIDTH_M)
+                fits[fits] = room
+            try:
+                cand = scoop_point(search_mask, r=9, m=4.0, valid=fits)
+            except EmptyMaskError:
+                continue
+            score = cand.density - (0.5 if cand.margin_relaxed else 0.0)
+            if best is None or score > best[0] + 1e-6:
+                best = (score, yaw, cand)
+        return None if best is None else (best[1], best[2])
+
     def _plan_scoop(self, obs: Observation, priv: SimPrivileged) -> list[Waypoint]:
         rng = self.rng
         bowl, origin = priv.bowl, priv.bowl_origin_m
@@ -251,30 +280,26 @@ class ScriptedExpert:
         # from the robot base (straight out along it the wrist comes too close to the base axis):
         # the one whose scoop point has the densest food, ties to the nearest to 45 deg
         mask, height, centres, fits0 = food_grid(priv)
-        # search where the food lies thick (a single layer on the floor barely fills a spoon);
-        # only when nowhere is thick does the search fall back to all food (and says so)
+        # search where the food lies thick (a single layer on the floor barely fills a spoon) and
+        # where the dish and a drag fit along the heading; where that finds nothing, first all
+        # food, then without the room rule (``self.relaxed`` says which search found the point)
         floor_z = origin[2] + bowl.inner_bottom_z_m
         thick = mask & (np.nan_to_num(height, nan=floor_z) - floor_z > THICK_FOOD_M)
-        self.thin_food = not thick.any()
-        search_mask = mask if self.thin_food else thick
         radial = float(np.arctan2(origin[1], origin[0]))
-        best: tuple[float, float, float, ScoopPoint] | None = None
-        for off in sorted(HEADING_OFFSETS_DEG, key=lambda o: abs(o - self.heading_offset_deg)):
-            yaw = radial + np.deg2rad(off + rng.uniform(-5.0, 5.0))
-            u_try = heading(yaw)
-            # the scoop point must leave room for the dish behind it and a short drag ahead of it
-            fits = fits0 & room_along(bowl, centres - origin[:2], -u_try[:2], ROOM_BEHIND_M, DISH_HALF_WIDTH_M)
-            fits &= room_along(bowl, centres - origin[:2], u_try[:2], ROOM_AHEAD_M, DISH_HALF_WIDTH_M)
-            try:
-                cand = scoop_point(search_mask, r=9, m=4.0, valid=fits)
-            except EmptyMaskError:
-                continue
-            score = cand.density - (0.5 if cand.margin_relaxed else 0.0)
-            if best is None or score > best[0] + 1e-6:
-                best = (score, yaw, off, cand)
-        if best is None:
-            raise EmptyMaskError("the expert cannot scoop: no food where the spoon fits along any heading")
-        _, yaw, self.heading_used_deg, sp = best
+        yaws = [
+            radial + np.deg2rad(off + rng.uniform(-5.0, 5.0))
+            for off in sorted(HEADING_OFFSETS_DEG, key=lambda o: abs(o - self.heading_offset_deg))
+        ]
+        found = None
+        for relaxed, search_mask, need_room in (("", thick, True), ("thin_food", mask, True), ("no_room", mask, False)):
+            found = self._best_heading(bowl, origin, centres, fits0 & search_mask, search_mask, yaws, need_room)
+            if found is not None:
+                self.relaxed = relaxed
+                break
+        if found is None:
+            raise EmptyMaskError("the expert cannot scoop: no food left where the spoon fits inside the bowl")
+        yaw, sp = found
+        self.heading_used_deg = float(np.rad2deg(yaw - radial))
         u = heading(yaw)
         self.margin_relaxed = sp.margin_relaxed
         p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)

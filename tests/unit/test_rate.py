@@ -219,12 +219,27 @@ def test_simclock_steps_until_time_reaches_t() -> None:
     assert clock.now() == 0.0
     clock.sleep_until(1.0)
     assert world.n == 4 and clock.now() == 1.0
-    clock.sleep_until(1.1)  # not a multiple of dt: rounds up to the next step
-    assert world.n == 5 and clock.now() == 1.25
-    clock.sleep_until(0.5)  # in the past: no step
+    clock.sleep_until(1.1)  # less than half a step past the world: the clock moves, the world not
+    assert world.n == 4 and clock.now() == 1.1
+    clock.sleep_until(1.2)  # more than half a step behind: one step
+    assert world.n == 5 and clock.now() == 1.2
+    clock.sleep_until(0.5)  # in the past: no step, the clock never goes back
+    assert world.n == 5 and clock.now() == 1.2
+    clock.sleep_until(1.25)  # the world is already there: no step
     assert world.n == 5
-    clock.sleep_until(1.25)  # already there: no step
-    assert world.n == 5
+
+
+@pytest.mark.parametrize(("physics_dt", "steps_per_100_ticks"), [(0.002, 100), (0.004, 50), (0.001, 200)])
+def test_simclock_physics_at_a_divisor_or_multiple_of_the_servo_rate(
+    physics_dt: float, steps_per_100_ticks: int
+) -> None:
+    world = _AccumulatingWorld(physics_dt)
+    clock = SimClock(world)
+    for k in range(1, 101):
+        clock.sleep_until(k * 0.002)  # a 500 Hz servo
+        assert clock.now() == k * 0.002  # deadlines are met exactly in simulation
+        assert abs(world.time - clock.now()) <= physics_dt / 2 + 1e-12
+    assert world.n == steps_per_100_ticks
 
 
 @pytest.mark.parametrize("world_cls", [_World, _AccumulatingWorld])

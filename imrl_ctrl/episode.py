@@ -128,8 +128,7 @@ def run_scoops(
             pos0 = world.particle_positions()
             outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
             world.contact_log.reset()
-            policy.reset(seed=cfg.seed * 10_000 + i)
-            ex.new_segment()
+            ex.new_segment(seed=cfg.seed * 10_000 + i)
             t_start = world.time
             seen: set[str] = set()
 

@@ -14,12 +14,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from imrl_ctrl.backends.base import Backend, BackendError
-from imrl_ctrl.backends.mujoco import SimObserver, Snapshot
 from imrl_ctrl.clock import Clock
 from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
@@ -37,6 +36,17 @@ class Policy(Protocol):
     def act(self, obs: Observation) -> JointTarget:
         """Pure compute: no I/O, no sleep."""
         ...
+
+
+class ObservationSource(Protocol):
+    """Where observations come from: ``capture`` is cheap and runs in the servo loop; ``observe``
+    (rendering, history) may run in the policy thread."""
+
+    def capture(self) -> Any: ...
+
+    def observe(self, snapshot: Any) -> Observation: ...
+
+    def reset(self) -> None: ...
 
 
 class State(enum.Enum):
@@ -59,17 +69,18 @@ class SegmentResult:
 class _PolicyThread:
     """Realtime mode: runs observe + act off the servo thread; newest snapshot in, newest target out."""
 
-    def __init__(self, policy: Policy, observer: SimObserver, on_error: Callable[[BaseException], None]) -> None:
+    def __init__(self, policy: Policy, observer: ObservationSource, on_error: Callable[[BaseException], None]) -> None:
         self._policy, self._observer, self._on_error = policy, observer, on_error
         self._cv = threading.Condition()
-        self._snap: Snapshot | None = None
+        self._snap: Any = None
         self._target: JointTarget | None = None
         self._stop = False
+        self._busy = False
         self.inference_s: list[float] = []
         self._thread = threading.Thread(target=self._loop, name="policy", daemon=True)
         self._thread.start()
 
-    def post(self, snap: Snapshot) -> None:
+    def post(self, snap: Any) -> None:
         with self._cv:
             self._snap = snap  # a newer snapshot replaces one not yet taken
             self._cv.notify()
@@ -78,6 +89,13 @@ class _PolicyThread:
         with self._cv:
             t, self._target = self._target, None
             return t
+
+    def drain(self, timeout_s: float = 5.0) -> None:
+        """Wait until the thread holds no snapshot and is not acting (between scoops), then drop
+        any target it produced: the next segment starts clean."""
+        with self._cv:
+            self._cv.wait_for(lambda: self._snap is None and not self._busy, timeout=timeout_s)
+            self._target = None
 
     def close(self) -> None:
         with self._cv:
@@ -93,15 +111,21 @@ class _PolicyThread:
                 if self._stop or self._snap is None:
                     return
                 snap, self._snap = self._snap, None
+                self._busy = True
             try:
                 t0 = time.perf_counter()
                 target = self._policy.act(self._observer.observe(snap))
                 self.inference_s.append(time.perf_counter() - t0)
             except Exception as err:  # a policy bug must stop the robot, not kill the thread silently
                 self._on_error(err)
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
                 return
             with self._cv:
                 self._target = target
+                self._busy = False
+                self._cv.notify_all()
 
 
 class Executor:
@@ -109,7 +133,7 @@ class Executor:
         self,
         backend: Backend,
         policy: Policy,
-        observer: SimObserver,
+        observer: ObservationSource,
         pipeline: MinimalPipeline,
         clock: Clock,
         config: ExecutorConfig,
@@ -173,8 +197,12 @@ class Executor:
         self.telemetry.event(self.clock.now(), "fault", reason=reason)
         self.telemetry.event(self.clock.now(), "state", state=self.state.value)
 
-    def new_segment(self) -> None:
-        """Between scoops: the policy is reset and its history cleared; the servo keeps holding."""
+    def new_segment(self, seed: int | None = None) -> None:
+        """Between scoops: the policy (once its thread is idle) is reset with ``seed`` and the
+        observation history cleared; the servo keeps holding the last safe target."""
+        if self._thread is not None:
+            self._thread.drain()
+        self.policy.reset(seed=seed)
         self._last_target = None
         self.observer.reset()
         now = self.clock.now()

@@ -17,6 +17,7 @@ from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_
 from imrl_ctrl.executor import Policy
 from imrl_ctrl.report import scoop_table, write_contact_sheet
 from imrl_ctrl.sim.expert import ScriptedExpert
+from imrl_ctrl.sim.foods import SceneError
 from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.telemetry import Telemetry
 
@@ -106,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         result = run_scoops(cfg, bowl, food, robot, policy, telemetry, frames=not args.no_images, on_scoop=on_scoop)
-    except ValueError as err:  # a scene that cannot be built from these parameters
+    except SceneError as err:  # a scene that cannot be built from these parameters
         bar.close()
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 2

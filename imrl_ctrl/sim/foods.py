@@ -21,6 +21,10 @@ from imrl_ctrl.sim.bowls import BowlGeometry
 _MIXED_BEAN_COLORS = np.array([[0.1, 0.08, 0.08, 1.0], [0.35, 0.6, 0.25, 1.0], [0.9, 0.8, 0.3, 1.0]])
 
 
+class SceneError(ValueError):
+    """A scene cannot be built from these parameters (e.g. a fill too low for any particle)."""
+
+
 @dataclass(frozen=True)
 class ParticleSet:
     """Initial particles in the bowl frame.
@@ -64,7 +68,7 @@ def place_particles(
     xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
     xy = xy[bowl.inner_boundary_distance(xy) >= r_max * 1.1]
     if zs.size == 0 or xy.shape[0] == 0:
-        raise ValueError(
+        raise SceneError(
             f"fill_fraction {fill_fraction} of bowl {bowl.config.name!r} is too low for particles of radius "
             f"{r_max * 1000:.1f} mm; raise the fill"
         )

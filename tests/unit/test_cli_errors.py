@@ -80,3 +80,12 @@ def test_unknown_robot_in_run_config(tmp_path: Path, capsys: pytest.CaptureFixtu
     cfg.write_text("robot: ur5e\n")
     err = _fails(["--config", str(cfg)], capsys)
     assert "ur5e" in err and "ur3e" in err
+
+
+def test_fill_too_low_for_any_particle_is_a_usage_error(tmp_path, capsys) -> None:
+    from imrl_ctrl.cli.run import main as run_main
+
+    rc = run_main(["--backend", "sim", "--fill", "0.02", "--scoops", "1", "--no-images", "--out", str(tmp_path / "o")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "too low" in err and "raise the fill" in err

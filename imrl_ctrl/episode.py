@@ -19,8 +19,8 @@ from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
 from imrl_ctrl.rate import RateLoop
-from imrl_ctrl.sim.expert import tip_pose
 from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
+from imrl_ctrl.sim.planning import tip_pose
 from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.telemetry import Telemetry

@@ -1,0 +1,144 @@
+"""Geometry for planning a scoop: spoon-tip poses, the spoon's clearance to the bowl, the bowl's
+chords, and the food seen from above (the ground-truth food mask and surface height).
+
+Pure numpy on a BowlGeometry; used by the scripted demonstrator and by recorders.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.sim.bowls import BowlGeometry
+from imrl_ctrl.sim.privileged import SimPrivileged
+from imrl_ctrl.sim.robot import T_TOOL0_DISH, T_TOOL0_TIP
+
+GRID_M = 0.002  # food mask cell size [m]
+
+
+def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points on the spoon and wrist in the tool0 frame (n, 3) [m] and their radii (n,) [m]."""
+    pts, rad = [], []
+    for z in np.linspace(0.016, 0.126, 8):  # handle
+        pts.append([0.0, 0.0, z])
+        rad.append(0.008)
+    R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
+    for x in (0.0, 0.0075):  # dish: floor and wall tops, corners and mid-points
+        for y in (-0.0165, 0.0, 0.0165):
+            for z in (0.0, 0.022, 0.0445):
+                pts.append((t + R @ np.array([x, y, z])).tolist())
+                rad.append(0.001)
+    for z in (-0.005, -0.03):  # wrist 3 housing behind the flange
+        pts.append([0.0, 0.0, z])
+        rad.append(0.035)
+    return np.array(pts), np.array(rad)
+
+
+_SPOON_PTS, _SPOON_RAD = _spoon_points()
+_T_TIP_TOOL0 = np.linalg.inv(T_TOOL0_TIP)
+
+
+_N_HANDLE = 8  # the first points are the handle; then the dish; the wrist last
+
+
+def spoon_clearance(
+    T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64], part: str = "all"
+) -> float:
+    """Smallest distance [m] between the spoon (and wrist) and the bowl solid or the table, for
+    the tip at pose T_base_tip (4, 4); negative when they overlap. ``part``: 'all', 'dish', or
+    'handle' (the handle and the wrist behind it)."""
+    T = T_base_tip @ _T_TIP_TOOL0
+    n = len(_SPOON_PTS)
+    sel = {"all": np.arange(n), "handle": np.r_[0:_N_HANDLE, n - 2 : n], "dish": np.arange(_N_HANDLE, n - 2)}[part]
+    pts, radii = _SPOON_PTS[sel], _SPOON_RAD[sel]
+    p = pts @ T[:3, :3].T + T[:3, 3] - origin
+    d = bowl.inner_boundary_distance(p[:, :2])
+    z, rim, floor, wall = p[:, 2], bowl.rim_height_m, bowl.inner_bottom_z_m, bowl.config.wall_thickness_m
+    above = np.maximum(z - rim, 0.0)
+    over_cavity = np.where(z <= rim, np.minimum(d, z - floor), np.minimum(np.hypot(d, above), z - floor))
+    over_wall = z - rim
+    h = -d - wall
+    outside = np.where(z <= rim, h, np.hypot(h, above))
+    dist = np.where(d >= 0.0, over_cavity, np.where(d >= -wall, over_wall, outside))
+    dist = np.minimum(dist, z + origin[2])  # the table top is the bowl's base plane
+    return float(np.min(dist - radii))
+
+
+def room_along(
+    bowl: BowlGeometry, xy: NDArray[np.float64], u_xy: NDArray[np.float64], length_m: float, half_width_m: float
+) -> NDArray[np.bool_]:
+    """For points xy (..., 2) in the bowl frame [m]: does a strip of half width half_width_m [m],
+    from each point along the unit direction u_xy for length_m [m], lie inside the inner wall?"""
+    side = np.array([-u_xy[1], u_xy[0]])
+    offsets = np.array(
+        [s * u_xy + w * side for w in (-half_width_m, 0.0, half_width_m) for s in np.linspace(0.0, length_m, 12)]
+    )
+    pts = xy.reshape(1, -1, 2) + offsets[:, None, :]  # (36, P, 2): one vectorised distance query
+    inside = bowl.inside_inner_xy(pts.reshape(-1, 2)).reshape(pts.shape[:2])
+    return np.asarray(inside.all(axis=0).reshape(xy.shape[:-1]))
+
+
+def chord(bowl: BowlGeometry, p_xy: NDArray[np.float64], u_xy: NDArray[np.float64]) -> tuple[float, float]:
+    """Where the line p + s u (bowl frame, [m]) crosses the inner wall: (s_near < 0 < s_far) [m]."""
+    s = np.arange(-0.3, 0.3, 0.0005)
+    inside = bowl.inside_inner_xy(p_xy[None, :] + s[:, None] * u_xy[None, :])
+    zero = int(np.argmin(np.abs(s)))
+    if not inside[zero]:
+        raise ValueError("the scoop point lies outside the bowl")
+    lo = zero
+    while lo > 0 and inside[lo - 1]:
+        lo -= 1
+    hi = zero
+    while hi < s.size - 1 and inside[hi + 1]:
+        hi += 1
+    return float(s[lo]), float(s[hi])
+
+
+def heading(yaw_rad: float) -> NDArray[np.float64]:
+    """Horizontal unit vector (3,) at angle yaw_rad from the base x axis."""
+    return np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
+
+
+def tip_pose(p: NDArray[np.float64], u: NDArray[np.float64], pitch_rad: float) -> NDArray[np.float64]:
+    """T_base_tip (4, 4): tip at p, dish pointing along horizontal unit u (3,), tipped down by pitch."""
+    c, s = np.cos(pitch_rad), np.sin(pitch_rad)
+    z_ax = c * u + np.array([0.0, 0.0, -s])  # dish forward
+    x_ax = s * u + np.array([0.0, 0.0, c])  # dish normal ("spoon up")
+    y_ax = np.cross(z_ax, x_ax)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x_ax, y_ax, z_ax, p
+    return T
+
+
+def food_grid(
+    priv: SimPrivileged,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Top-down ground-truth food mask over the bowl.
+
+    Returns mask (H, W) bool, surface height (H, W) [m] (world z of the top of the food, NaN where
+    none), cell centres (H, W, 2) world xy [m], and the cells where the spoon fits (H, W) bool.
+    """
+    bowl = priv.bowl
+    half = bowl.config.inner_radius_m
+    n = int(np.ceil(2 * half / GRID_M))
+    axis = -half + (np.arange(n) + 0.5) * GRID_M
+    gx, gy = np.meshgrid(axis, axis, indexing="xy")
+    centres = np.stack([gx, gy], axis=-1) + priv.bowl_origin_m[:2]
+    mask = np.zeros((n, n), dtype=bool)
+    height = np.full((n, n), np.nan)
+    pos = priv.particles_m - priv.bowl_origin_m
+    inside = bowl.inner_boundary_distance(pos[:, :2]) > -priv.radii_m
+    for (x, y, z), r in zip(pos[inside], priv.radii_m[inside], strict=True):
+        c0, c1 = int((x - r + half) / GRID_M), int(np.ceil((x + r + half) / GRID_M))
+        r0, r1 = int((y - r + half) / GRID_M), int(np.ceil((y + r + half) / GRID_M))
+        c0, r0, c1, r1 = max(c0, 0), max(r0, 0), min(c1, n), min(r1, n)
+        if c0 >= c1 or r0 >= r1:
+            continue
+        sub = (gx[r0:r1, c0:c1] - x) ** 2 + (gy[r0:r1, c0:c1] - y) ** 2 <= r * r
+        mask[r0:r1, c0:c1] |= sub
+        top = z + r + priv.bowl_origin_m[2]
+        h = height[r0:r1, c0:c1]
+        h[sub] = np.fmax(h[sub], top)
+    local = np.stack([gx, gy], axis=-1).reshape(-1, 2)
+    fits = (bowl.inner_boundary_distance(local) >= 0.028).reshape(n, n)
+    return mask, height, centres, fits

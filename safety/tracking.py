@@ -48,7 +48,11 @@ class TrackingFilter:
         new_dq = np.clip(self.dq + dv, -vmax, vmax)
         new_q = self.q + new_dq * dt
         # within one step of the goal at a speed it can shed in one step: land on it exactly
-        land = (np.abs(err) <= np.abs(new_dq) * dt + 1e-12) & (np.abs(goal_velocity - self.dq) <= adt)
+        land = (
+            (np.abs(err) <= np.abs(new_dq) * dt + 1e-12)
+            & (np.abs(goal_velocity - self.dq) <= adt)
+            & (np.abs(goal_velocity) <= vmax)
+        )
         new_q = np.where(land, goal, new_q)
         new_dq = np.where(land, goal_velocity, new_dq)
         self.ddq = (new_dq - self.dq) / dt

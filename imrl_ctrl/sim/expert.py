@@ -43,7 +43,6 @@ DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's wall
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
 MAX_PITCH_STEP_RAD = np.deg2rad(1.5)
 HANDLE_CLEARANCE_M = 0.008  # the handle and wrist, which lag their plan more than the tip does [m]
-FAR_WALL_M = 0.016  # the drag ends with the tip this far from the far wall [m]
 
 
 @dataclass(frozen=True)
@@ -60,12 +59,15 @@ class Style:
     drag_s: float
     scoop_up_s: float
     lift_s: float
+    far_wall_m: float = 0.016  # the drag ends with the tip this far from the far wall [m]
 
 
 STYLES: dict[str, Style] = {
     "granular": Style(25.0, 2.0, -8.0, 0.016, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
     "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
-    "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.040, 1.5, 1.2, 1.6, 1.0, 1.4),
+    # semi-solids: enter steep to cut the cohesive mass, stop well short of the far wall (a
+    # pushed cohesive heap climbs the wall and spills over the rim), lift slowly
+    "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.036, 1.5, 1.2, 1.6, 1.0, 1.8, far_wall_m=0.026),
     "mixture": Style(22.0, 0.0, -8.0, 0.013, 0.042, 1.5, 1.2, 1.4, 1.0, 1.8),
 }
 
@@ -181,7 +183,7 @@ class ScriptedExpert:
         # the chord of the bowl through the scoop point along u: [s_near, s_far] from p_xy [m]
         s_near, s_far = chord(bowl, p_xy - origin[:2], u[:2])
         # at entry the dish trails the tip: its back must clear the near wall; the tip stops
-        # FAR_WALL_M short of the far wall
+        # style.far_wall_m short of the far wall
         s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
         probe_z = origin[2] + bowl.inner_bottom_z_m + 0.010  # as deep as the spoon ever goes
 
@@ -209,7 +211,7 @@ class ScriptedExpert:
         # until the levelled dish (its corners too: the wall is round) clears the far wall
         while not clear(s_in, pitch_in) and s_in < s_far - 0.02:
             s_in += 0.001
-        s_out = min(s_in + drag, s_far - FAR_WALL_M)
+        s_out = min(s_in + drag, s_far - style.far_wall_m)
         while not clear_rising(s_out) and s_out > s_in + 0.01:
             s_out -= 0.001
         entry_xy = p_xy + s_in * u[:2]
@@ -242,7 +244,8 @@ class ScriptedExpert:
         add(style.descend_s, entry_xy, z_scoop + 0.002, pitch_in, "descend")
         add(style.drag_s, exit_xy, z_scoop + 0.003, pitch_end, "drag")
         add(style.scoop_up_s, exit_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
-        add(style.lift_s, exit_xy - 0.01 * u[:2], z_rim + 0.10, pitch_carry, "lift")
+        # lift back over the middle of the bowl, so whatever falls off the spoon falls into it
+        add(style.lift_s, exit_xy - 0.025 * u[:2], z_rim + 0.10, pitch_carry, "lift")
         # where a waypoint brings the handle or wrist too near the rim, plan the dish tipped
         # further down there (the handle steepens and rises), so the motion stays smooth
         return [

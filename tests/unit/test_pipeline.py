@@ -330,3 +330,50 @@ def test_ur3e_limits_apply_margin_and_scale() -> None:
     lim = JointLimits.ur3e(position_margin_rad=0.1, velocity_scale=0.5)
     np.testing.assert_allclose(lim.position_max, 2 * np.pi - 0.1)
     np.testing.assert_allclose(lim.velocity_max, np.deg2rad([90, 90, 90, 180, 180, 180]))
+
+
+def test_a_goal_moving_faster_than_the_limits_never_trips_the_last_line() -> None:
+    """Targets that jump far within one hold period make the goal move faster than any joint may:
+    the filter must follow at its limits, never command over them (found by a closed-loop run)."""
+    p = _pipeline()
+    n = 0
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        tgt = np.clip(rng.normal(0.0, 2.0, 6), LIMITS.position_min, LIMITS.position_max)
+        assert p.submit(tgt, n * DT, n * DT).ok
+        for _ in range(int(rng.integers(1, 60))):
+            n += 1
+            out = p.step(n * DT)
+            assert not out.stop, out.verdicts
+            assert np.all(np.abs(out.dq) <= LIMITS.velocity_max + TOL)
+            assert np.all(np.abs(out.ddq) <= LIMITS.acceleration_max + TOL)
+
+
+def test_a_ramp_of_targets_just_over_the_velocity_limit_never_trips_the_last_line() -> None:
+    """The edge a closed-loop run hit: the goal moves a hair faster than the velocity limit while
+    the setpoint runs at the limit right behind it."""
+    p = _pipeline()
+    q = np.array([0.0, 0.0, 0.0, LIMITS.position_min[3] + 0.2, 0.0, 0.0])
+    p.reset(q, 0.0)
+    step = LIMITS.velocity_max * 1.0005 * 0.1  # one hold period of motion, just over the limit
+    n = 0
+    for _ in range(20):
+        q = q + step * np.array([0, 0, 0, 1, 0, 0])
+        assert p.submit(q, n * DT, n * DT).ok
+        for _ in range(50):  # targets every 0.1 s, servo at 500 Hz
+            n += 1
+            out = p.step(n * DT)
+            assert not out.stop, out.verdicts
+            assert np.all(np.abs(out.dq) <= LIMITS.velocity_max + TOL)
+
+
+def test_filter_at_its_velocity_limit_behind_a_faster_goal_stays_within_it() -> None:
+    """Direct state: a joint at full speed just behind a goal that moves a hair faster. Landing on
+    the goal would take the goal's speed, over the limit; the filter must not."""
+    f = TrackingFilter(LIMITS, np.zeros(6), DT)
+    vmax = LIMITS.velocity_max
+    f.dq = vmax.copy()
+    gv = vmax + 0.5 * LIMITS.acceleration_max * DT
+    goal = f.q + 0.5 * vmax * DT  # within one step at the current speed
+    f.step(goal, gv)
+    assert np.all(np.abs(f.dq) <= vmax + TOL)

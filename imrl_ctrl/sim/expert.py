@@ -42,7 +42,7 @@ ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall ma
 DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
 MAX_PITCH_STEP_RAD = np.deg2rad(1.5)
-HANDLE_CLEARANCE_M = 0.008  # the handle and wrist, which lag their plan more than the tip does [m]
+HANDLE_CLEARANCE_M = 0.006  # the handle and wrist, which lag their plan more than the tip does [m]
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,7 @@ class ScriptedExpert:
         self._extra_pitch = 0.0
         self.heading_used_deg = heading_offset_deg
         self.relaxed = ""  # which fallback of the scoop-point search found the last point
+        self.plan_info: dict[str, object] = {}  # what the last plan chose (for logs and recorders)
         self.scoop_point_xy: NDArray[np.float64] | None = None
         self.margin_relaxed = False
 
@@ -229,6 +230,10 @@ class ScriptedExpert:
         fullness = float(np.clip((surface - floor) / bowl.config.depth_m, 0.0, 1.0))
         depth = style.depth_m * (1.0 + 0.5 * (1.0 - fullness)) * rng.uniform(0.85, 1.15)
         z_scoop = max(surface - depth, floor + 0.005)
+        self.plan_info = {
+            "scoop_point_xy_m": p_xy.tolist(), "heading_deg": self.heading_used_deg, "search": self.relaxed or "thick",
+            "surface_z_m": surface, "scoop_z_m": z_scoop, "fullness": fullness,
+        }
         ts = rng.uniform(0.92, 1.08)
         t = 0.0
         tip_now = fk_tool0(obs.q) @ T_TOOL0_TIP

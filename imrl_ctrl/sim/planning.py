@@ -21,7 +21,7 @@ def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     pts, rad = [], []
     for z in np.linspace(0.016, 0.126, 8):  # handle
         pts.append([0.0, 0.0, z])
-        rad.append(0.008)
+        rad.append(0.004)  # the handle is 5 mm thick in the plane the spoon tilts in
     R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
     for x in (0.0, 0.0075):  # dish: floor and wall tops, corners and mid-points
         for y in (-0.0165, 0.0, 0.0165):

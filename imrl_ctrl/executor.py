@@ -283,7 +283,9 @@ class Executor:
                 self._fault("protective stop")
                 return SegmentResult("fault", now, self._last_target)
             if loop.consecutive_late >= self.cfg.late_tick_fault_count:
-                self._fault(f"{loop.consecutive_late} servo deadlines missed in a row")
+                self._fault(
+                    f"{loop.consecutive_late} late servo ticks in a row (a deadline missed by over half a period)"
+                )
                 return SegmentResult("fault", now, self._last_target)
             if done(self._last_target):
                 return SegmentResult("done", now, self._last_target)

@@ -231,8 +231,12 @@ class ScriptedExpert:
         depth = style.depth_m * (1.0 + 0.5 * (1.0 - fullness)) * rng.uniform(0.85, 1.15)
         z_scoop = max(surface - depth, floor + 0.005)
         self.plan_info = {
-            "scoop_point_xy_m": p_xy.tolist(), "heading_deg": self.heading_used_deg, "search": self.relaxed or "thick",
-            "surface_z_m": surface, "scoop_z_m": z_scoop, "fullness": fullness,
+            "scoop_point_xy_m": p_xy.tolist(),
+            "heading_deg": self.heading_used_deg,
+            "search": self.relaxed or "thick",
+            "surface_z_m": surface,
+            "scoop_z_m": z_scoop,
+            "fullness": fullness,
         }
         ts = rng.uniform(0.92, 1.08)
         t = 0.0

@@ -77,9 +77,21 @@ def test_realtime_mode_runs_the_policy_in_its_own_thread() -> None:
     # on a machine too loaded to keep up with physics the executor faults on missed deadlines:
     # that is the correct outcome there; anything else is a bug
     if res.executor_state == "FAULTED":
-        assert "deadlines missed" in (res.fault or "")
+        assert "late servo ticks in a row" in (res.fault or "")
     else:
         assert res.executor_state == "STOPPED"
         assert len(res.scoops) == 1
     assert res.loop["policy_act_ms"]["p50"] > 0  # the policy thread really produced targets
     assert tel.ticks > 0
+
+
+@pytest.mark.slow
+def test_expert_reaches_80_percent_over_ten_scoops_per_seen_condition() -> None:
+    """The issue's bar at full count (run with --runslow; about 6 minutes here)."""
+    total = successes = 0
+    for food in ("cereal", "water", "jello"):
+        res, _ = _run(food, 10, seed=0)
+        total += len(res.scoops)
+        successes += sum(r.success for r in res.scoops)
+    assert total == 30
+    assert successes >= 24, successes

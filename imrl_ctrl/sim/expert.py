@@ -65,9 +65,8 @@ class Style:
 STYLES: dict[str, Style] = {
     "granular": Style(25.0, 2.0, -8.0, 0.016, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
     "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
-    # semi-solids: enter steep to cut the cohesive mass, stop well short of the far wall (a
-    # pushed cohesive heap climbs the wall and spills over the rim), lift slowly
-    "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.036, 1.5, 1.2, 1.6, 1.0, 1.8, far_wall_m=0.026),
+    # semi-solids: enter steep to cut the cohesive mass, lift slowly
+    "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.040, 1.5, 1.2, 1.6, 1.0, 1.8),
     "mixture": Style(22.0, 0.0, -8.0, 0.013, 0.042, 1.5, 1.2, 1.4, 1.0, 1.8),
 }
 
@@ -123,12 +122,19 @@ class ScriptedExpert:
         bowl: BowlGeometry,
         origin: NDArray[np.float64],
         centres: NDArray[np.float64],
+        food_depth: NDArray[np.float64],
         candidates: NDArray[np.bool_],
         search_mask: NDArray[np.bool_],
         yaws: list[float],
         need_room: bool,
     ) -> tuple[float, ScoopPoint] | None:
-        """The heading (and its scoop point) whose point has the densest food; earlier yaws win ties."""
+        """The heading (and its interior scoop point) whose drag sweeps the most food.
+
+        For each heading the scoop point is the paper's interior-point search; the heading is then
+        chosen by the food the dish would sweep through it (the depth of food, ``food_depth``
+        (H, W) [m], summed over the drag's corridor), so a drag across an emptied patch loses to
+        one through full food. Earlier yaws win ties.
+        """
         best: tuple[float, float, ScoopPoint] | None = None
         for yaw in yaws:
             u = heading(yaw)[:2]
@@ -142,8 +148,14 @@ class ScriptedExpert:
                 cand = scoop_point(search_mask, r=9, m=4.0, valid=fits)
             except EmptyMaskError:
                 continue
-            score = cand.density - (0.5 if cand.margin_relaxed else 0.0)
-            if best is None or score > best[0] + 1e-6:
+            p = centres[cand.row, cand.col]
+            a, b = p - 0.02 * u, p + 0.025 * u  # about where the dish sweeps
+            rel = centres - a
+            lam = np.clip((rel @ (b - a)) / float((b - a) @ (b - a)), 0.0, 1.0)
+            off = np.linalg.norm(centres - (a + lam[..., None] * (b - a)), axis=-1)
+            swept = float(food_depth[off < 0.015].sum())
+            score = swept * (0.5 if cand.margin_relaxed else 1.0)
+            if best is None or score > best[0] * (1.0 + 1e-6):
                 best = (score, yaw, cand)
         return None if best is None else (best[1], best[2])
 
@@ -159,7 +171,8 @@ class ScriptedExpert:
         # where the dish and a drag fit along the heading; where that finds nothing, first all
         # food, then without the room rule (``self.relaxed`` says which search found the point)
         floor_z = origin[2] + bowl.inner_bottom_z_m
-        thick = mask & (np.nan_to_num(height, nan=floor_z) - floor_z > THICK_FOOD_M)
+        food_depth = np.maximum(np.nan_to_num(height, nan=floor_z) - floor_z, 0.0)
+        thick = mask & (food_depth > THICK_FOOD_M)
         radial = float(np.arctan2(origin[1], origin[0]))
         yaws = [
             radial + np.deg2rad(off + rng.uniform(-5.0, 5.0))
@@ -167,7 +180,9 @@ class ScriptedExpert:
         ]
         found = None
         for relaxed, search_mask, need_room in (("", thick, True), ("thin_food", mask, True), ("no_room", mask, False)):
-            found = self._best_heading(bowl, origin, centres, fits0 & search_mask, search_mask, yaws, need_room)
+            found = self._best_heading(
+                bowl, origin, centres, food_depth, fits0 & search_mask, search_mask, yaws, need_room
+            )
             if found is not None:
                 self.relaxed = relaxed
                 break

@@ -50,44 +50,31 @@ class ParticleSet:
 def place_particles(
     food: FoodConfig, bowl: BowlGeometry, fill_fraction: float, rng: np.random.Generator
 ) -> ParticleSet:
-    """Fill the bowl cavity up to ``fill_fraction`` of its depth with particles on a jittered
-    cubic lattice (they settle under gravity before the first scoop).
+    """Fill the bowl cavity up to ``fill_fraction`` of its depth with particles on a jittered,
+    staggered lattice spaced for the food's particle radius (they settle under gravity before
+    the first scoop). A mixture's larger solids take lattice sites chosen at random (no two
+    closer than their diameter), and the liquid sites they would overlap are left empty.
 
-    Raises ValueError when the fill is so low that no particle fits.
+    Raises SceneError when the fill is so low that no particle fits.
     """
     if not 0.0 < fill_fraction <= 1.0:
         raise ValueError(f"fill_fraction must lie in (0, 1], got {fill_fraction}")
-    r_max = max(food.particle_radius_m, food.solids.particle_radius_m if food.solids else 0.0)
-    spacing = 2.0 * r_max * 1.04
-    fill_h = fill_fraction * bowl.config.depth_m
-    z0 = bowl.inner_bottom_z_m + r_max * 1.05
-    zs = np.arange(z0, bowl.inner_bottom_z_m + fill_h - 0.2 * r_max + 1e-12, spacing)
-    half = bowl.config.inner_radius_m
-    grid = np.arange(-half, half + 1e-12, spacing)
-    gx, gy = np.meshgrid(grid, grid, indexing="ij")
-    xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    xy = xy[bowl.inner_boundary_distance(xy) >= r_max * 1.1]
-    if zs.size == 0 or xy.shape[0] == 0:
+    r = food.particle_radius_m
+    pos = _lattice(bowl, r, fill_fraction, rng)
+    if pos.shape[0] == 0:
         raise SceneError(
             f"fill_fraction {fill_fraction} of bowl {bowl.config.name!r} is too low for particles of radius "
-            f"{r_max * 1000:.1f} mm; raise the fill"
+            f"{r * 1000:.1f} mm; raise the fill"
         )
-    layers = []
-    for i, z in enumerate(zs):
-        offset = (spacing / 2.0) * (i % 2)  # stagger odd layers so they settle into the gaps
-        pts = xy + offset
-        pts = pts[bowl.inner_boundary_distance(pts) >= r_max * 1.1]
-        layers.append(np.column_stack([pts, np.full(pts.shape[0], z)]))
-    pos = np.concatenate(layers, axis=0)
-    pos[:, :2] += rng.uniform(-0.02, 0.02, size=(pos.shape[0], 2)) * spacing
+    solid = np.zeros(pos.shape[0], dtype=bool)
+    if food.solids is not None:
+        pos, solid = _place_solids(pos, r, food.solids.particle_radius_m, food.solids.fraction, bowl, rng)
     n = pos.shape[0]
-    radii = np.full(n, food.particle_radius_m)
+    radii = np.full(n, r)
     rgba = np.tile(np.array(food.color_rgba, dtype=float), (n, 1))
     friction = np.full(n, food.friction_resolved)
     density = np.full(n, food.density_resolved)
-    solid = np.zeros(n, dtype=bool)
     if food.solids is not None:
-        solid = np.asarray(rng.random(n) < food.solids.fraction)
         radii[solid] = food.solids.particle_radius_m
         rgba[solid] = food.solids.color_rgba
         friction[solid] = food.solids.friction
@@ -98,6 +85,55 @@ def place_particles(
     rgba[:, :3] = np.clip(rgba[:, :3] * shade, 0.0, 1.0)
     volume_each = bowl.volume_m3 * fill_fraction / n
     return ParticleSet(pos, radii, rgba, friction, density, solid, volume_each)
+
+
+def _lattice(bowl: BowlGeometry, r: float, fill_fraction: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Sites (N, 3) [m] for spheres of radius r up to the fill height, odd layers staggered."""
+    spacing = 2.0 * r * 1.04
+    fill_h = fill_fraction * bowl.config.depth_m
+    z0 = bowl.inner_bottom_z_m + r * 1.05
+    zs = np.arange(z0, bowl.inner_bottom_z_m + fill_h - 0.2 * r + 1e-12, spacing)
+    half = bowl.config.inner_radius_m
+    grid = np.arange(-half, half + 1e-12, spacing)
+    gx, gy = np.meshgrid(grid, grid, indexing="ij")
+    xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    xy = xy[bowl.inner_boundary_distance(xy) >= r * 1.1]
+    layers = [np.zeros((0, 3))]
+    for i, z in enumerate(zs):
+        pts = xy + (spacing / 2.0) * (i % 2)  # stagger odd layers so they settle into the gaps
+        pts = pts[bowl.inner_boundary_distance(pts) >= r * 1.1]
+        layers.append(np.column_stack([pts, np.full(pts.shape[0], z)]))
+    pos = np.concatenate(layers, axis=0)
+    pos[:, :2] += rng.uniform(-0.02, 0.02, size=(pos.shape[0], 2)) * spacing
+    return pos
+
+
+def _place_solids(
+    pos: NDArray[np.float64], r: float, r_solid: float, fraction: float, bowl: BowlGeometry, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Turn random lattice sites into solids of radius r_solid (none overlapping another, none
+    touching the wall or floor) and drop the liquid sites they overlap. Returns the sites and
+    the solid flags."""
+    clear_wall = bowl.inner_boundary_distance(pos[:, :2]) >= r_solid * 1.05
+    clear_floor = pos[:, 2] >= bowl.inner_bottom_z_m + r_solid * 1.02
+    order = rng.permutation(np.flatnonzero(clear_wall & clear_floor))
+    target = round(fraction * pos.shape[0])
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) >= target:
+            break
+        if chosen and np.min(np.linalg.norm(pos[chosen] - pos[i], axis=1)) < 2.0 * r_solid * 1.02:
+            continue
+        chosen.append(int(i))
+    solid = np.zeros(pos.shape[0], dtype=bool)
+    solid[chosen] = True
+    keep = solid.copy()
+    if chosen:
+        near = cKDTree(pos[chosen]).query(pos, k=1)[0]
+        keep |= near >= (r + r_solid) * 1.02
+    else:
+        keep[:] = True
+    return pos[keep], solid[keep]
 
 
 class Cohesion:

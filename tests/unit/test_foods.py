@@ -195,3 +195,20 @@ def test_cluster_forces_are_equal_and_opposite_and_attractive() -> None:
 def test_coincident_particles_do_not_produce_nan() -> None:
     f = _cohesion(2).forces(np.zeros((2, 3)), np.ones(2, dtype=bool))
     assert np.all(np.isfinite(f)) and np.all(f == 0.0)
+
+
+def test_mixture_fills_like_its_liquid_and_nothing_overlaps() -> None:
+    """The solids of a mixture take lattice sites; the liquid keeps its own spacing (a lattice
+    spaced for the solids left the soup a sparse layer that no spoon could scoop)."""
+    from scipy.spatial import cKDTree
+
+    bowl = make_bowl(load_bowl("white_circular"))
+    soup = place_particles(load_food("soup"), bowl, 0.5, np.random.default_rng(0))
+    water = place_particles(load_food("water"), bowl, 0.5, np.random.default_rng(0))
+    assert soup.count > 0.6 * water.count
+    frac = soup.solid.mean()
+    assert 0.1 < frac < 0.3  # soup.yaml asks for 0.2
+    pairs = cKDTree(soup.positions_m).query_pairs(0.02, output_type="ndarray")
+    gap = np.linalg.norm(soup.positions_m[pairs[:, 0]] - soup.positions_m[pairs[:, 1]], axis=1)
+    gap -= soup.radii_m[pairs[:, 0]] + soup.radii_m[pairs[:, 1]]
+    assert gap.min() > 0.0

@@ -69,7 +69,8 @@ class RunResult:
     fault: str | None
     loop: dict[str, Any]
     sim_seconds: float
-    wall_seconds: float
+    wall_seconds: float  # the whole run: building the scene, settling, the scoops
+    loop_wall_seconds: float  # the scoops alone (what sim seconds per wall second is measured on)
     particles: int
     contact_sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = field(default_factory=list)
 
@@ -122,6 +123,7 @@ def run_scoops(
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
     render = frames and not cfg.realtime
     sim0 = world.time
+    loop0 = time.perf_counter()
     with backend:
         ex.start()
         for i in range(cfg.scoops):
@@ -181,6 +183,7 @@ def run_scoops(
         loop=loop_stats(ex.loop, telemetry, ex.inference_s),
         sim_seconds=world.time - sim0,
         wall_seconds=time.perf_counter() - wall0,
+        loop_wall_seconds=time.perf_counter() - loop0,
         particles=world.particle_count,
         contact_sheet=sheet,
     )

@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         telemetry.save(out)
     print(scoop_table(result.scoops, result.metrics))
     sheet = write_contact_sheet(result.contact_sheet, out / "contact_sheet.png")
-    rate = result.sim_seconds / result.wall_seconds if result.wall_seconds > 0 else float("nan")
+    rate = result.sim_seconds / result.loop_wall_seconds if result.loop_wall_seconds > 0 else float("nan")
     summary = {
         "policy": policy_desc,
         "metrics": result.metrics.as_dict() if result.metrics else None,
@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         "loop": result.loop,
         "sim_seconds": result.sim_seconds,
         "wall_seconds": result.wall_seconds,
+        "loop_wall_seconds": result.loop_wall_seconds,
         "sim_seconds_per_wall_second": rate,
         "particles": result.particles,
         "config": {

@@ -10,6 +10,7 @@ has arrived and keeps servoing the last safe one otherwise.
 from __future__ import annotations
 
 import enum
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -36,6 +37,10 @@ class Policy(Protocol):
     def act(self, obs: Observation) -> JointTarget:
         """Pure compute: no I/O, no sleep."""
         ...
+
+
+#: in realtime mode, how long a thread may hold the GIL before the servo loop can take it [s]
+GIL_SWITCH_INTERVAL_S = 1e-4
 
 
 class ObservationSource(Protocol):
@@ -154,6 +159,7 @@ class Executor:
         self.policy_steps = 0
         self.rejected_targets = 0
         self.inference_s: list[float] = []
+        self._switch_interval = sys.getswitchinterval()
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -165,6 +171,10 @@ class Executor:
         self.loop = RateLoop(self.clock, self.servo_period_s, t0=now)
         self._next_policy_t = now
         if self.realtime:
+            # The policy thread shares the GIL with the servo loop: with CPython's default 5 ms
+            # switch interval a busy policy could hold the servo for 5 ms at a time (2.5 periods).
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
             self._thread = _PolicyThread(self.policy, self.observer, self._on_thread_error)
         self.state = State.RUNNING
         self.telemetry.event(now, "state", state=self.state.value)
@@ -177,6 +187,7 @@ class Executor:
             self._thread.close()
             self.inference_s.extend(self._thread.inference_s)
             self._thread = None
+            sys.setswitchinterval(self._switch_interval)
 
     def stop(self) -> None:
         """Normal end: STOPPING, the robot stopped, STOPPED (a FAULTED executor stays FAULTED)."""

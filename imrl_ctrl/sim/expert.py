@@ -41,7 +41,8 @@ ROOM_BEHIND_M = 0.045  # free chord behind the scoop point, for the dish at entr
 ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall margin [m]
 DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
-MAX_PITCH_STEP_RAD = np.deg2rad(1.5)
+EXTRA_PITCH_DT_S = 0.05  # sampling of the handle's extra-pitch profile along a plan [s]
+EXTRA_PITCH_WINDOW_S = 0.25  # half-width of its widening and smoothing windows [s]
 HANDLE_CLEARANCE_M = 0.006  # the handle and wrist, which lag their plan more than the tip does [m]
 
 
@@ -101,7 +102,8 @@ class ScriptedExpert:
         self._plan: list[Waypoint] = []
         self._t0 = 0.0
         self._q_prev: NDArray[np.float64] | None = None
-        self._extra_pitch = 0.0
+        self._extra_t = np.zeros(1)
+        self._extra = np.zeros(1)
         self.heading_used_deg = heading_offset_deg
         self.relaxed = ""  # which fallback of the scoop-point search found the last point
         self.plan_info: dict[str, object] = {}  # what the last plan chose (for logs and recorders)
@@ -113,7 +115,8 @@ class ScriptedExpert:
             self.rng = np.random.default_rng(seed)
         self._plan = []
         self._q_prev = None
-        self._extra_pitch = 0.0
+        self._extra_t = np.zeros(1)
+        self._extra = np.zeros(1)
         self.scoop_point_xy = None
 
     # --- planning ------------------------------------------------------------------------------
@@ -271,10 +274,31 @@ class ScriptedExpert:
         # lift back over the middle of the bowl, so whatever falls off the spoon falls into it
         add(style.lift_s, exit_xy - 0.025 * u[:2], z_rim + 0.10, pitch_carry, "lift")
         # where a waypoint brings the handle or wrist too near the rim, plan the dish tipped
-        # further down there (the handle steepens and rises), so the motion stays smooth
-        return [
+        # further down there (the handle steepens and rises)
+        wps = [
             Waypoint(w.t, w.p, self._handle_safe_pitch(w.p, w.u, w.pitch_rad, priv), w.phase, w.yaw_rad) for w in wps
         ]
+        self._plan = wps
+        self._plan_extra_pitch(priv)
+        return wps
+
+    def _plan_extra_pitch(self, priv: SimPrivileged) -> None:
+        """Between waypoints too: the extra dish pitch the handle needs, sampled along the plan,
+        widened (a running max) and smoothed (a running mean) so that it starts early and grows
+        gently: a correction switched on within one tick makes the joints reverse faster than
+        their acceleration limit lets the setpoint follow, and the spoon swerves."""
+        t_end = self._plan[-1].t
+        ts = np.arange(0.0, t_end + EXTRA_PITCH_DT_S, EXTRA_PITCH_DT_S)
+        need = np.zeros(ts.size)
+        for k, t in enumerate(ts):
+            p, pitch, yaw, _ = self._interpolate(float(t))
+            need[k] = self._handle_safe_pitch(p, heading(yaw), pitch, priv) - pitch
+        w = round(EXTRA_PITCH_WINDOW_S / EXTRA_PITCH_DT_S)
+        padded = np.pad(need, w, mode="edge")
+        widened = np.array([padded[k : k + 2 * w + 1].max() for k in range(ts.size)])
+        padded = np.pad(widened, w, mode="edge")
+        kernel = np.ones(2 * w + 1) / (2 * w + 1)
+        self._extra_t, self._extra = ts, np.convolve(padded, kernel, mode="valid")
 
     def _handle_safe_pitch(
         self, p: NDArray[np.float64], u: NDArray[np.float64], pitch: float, priv: SimPrivileged
@@ -306,13 +330,7 @@ class ScriptedExpert:
         t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
         p, pitch, yaw, phase = self._interpolate(t_rel)
         u = heading(yaw)
-        # between waypoints too: tip the dish further down where the handle would come too near
-        # the rim, changing that correction by at most MAX_PITCH_STEP_RAD a tick
-        extra = self._handle_safe_pitch(p, u, pitch, priv) - pitch
-        self._extra_pitch = float(
-            np.clip(extra, self._extra_pitch - MAX_PITCH_STEP_RAD, self._extra_pitch + MAX_PITCH_STEP_RAD)
-        )
-        T = tip_pose(p, u, pitch + self._extra_pitch)
+        T = tip_pose(p, u, pitch + float(np.interp(t_rel, self._extra_t, self._extra)))
         q_near = self._q_prev if self._q_prev is not None else obs.q
         try:
             q = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)

@@ -145,7 +145,8 @@ def run_scoops(
             seg = ex.run_until(done, cfg.scoop_timeout_s)
             completed = seg.reason == "done"
             if seg.reason != "fault":
-                ex.run_until(lambda _t: False, cfg.metrics.hold_s)
+                hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)
+                completed = completed and hold.reason != "fault"
             pos, vel = world.particle_positions(), world.particle_velocities()
             dish_p, dish_R = world.dish_pose()
             scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & world.active
@@ -166,7 +167,7 @@ def run_scoops(
                 completed=completed,
             )
             results.append(res)
-            telemetry.event(world.time, "scoop", **res.as_dict())
+            telemetry.event(world.time, "scoop", **res.as_dict(), plan=getattr(policy, "plan_info", None))
             if render:
                 sheet.append((f"scoop {i + 1} held: {res.scooped_count} in spoon", observer.render(observer.capture())))
             world.remove_particles(scooped)

@@ -87,7 +87,7 @@ def test_realtime_mode_runs_the_policy_in_its_own_thread() -> None:
 
 @pytest.mark.slow
 def test_expert_reaches_80_percent_over_ten_scoops_per_seen_condition() -> None:
-    """The issue's bar at full count (run with --runslow; about 6 minutes here)."""
+    """The issue's bar at full count (run with --runslow; about 2 minutes here)."""
     total = successes = 0
     for food in ("cereal", "water", "jello"):
         res, _ = _run(food, 10, seed=0)

@@ -5,14 +5,19 @@ It reads the simulator's ground truth (``Observation.privileged``), never the im
 1. Food mask: the particles, seen from above, rasterised on a grid over the bowl (2 mm cells),
    with the food surface height per cell.
 2. Scoop point: the paper's interior-point search with local density and a boundary margin
-   (``policies.geometry.scoop_point``), restricted to where the spoon fits inside the wall.
+   (``policies.geometry.scoop_point``) on the food that lies thick, restricted to where the dish
+   and a drag fit inside the wall along the heading; for each of four headings off the radial
+   line from the robot base, the one whose drag sweeps the most food wins.
 3. Path of the spoon tip, planned once per scoop: approach above the entry point, descend tip
    first into the food, drag through it while the dish levels out, scoop up, lift, hold. The
    depth follows the local food surface, so the spoon goes deeper as the bowl empties.
 4. Motion adapts to the physical property: liquids enter shallower and are lifted slower and
    level; semi-solids enter steeper to cut the cohesive mass; granular food is dragged fastest.
-5. Each policy tick outputs the joint target that reaches the pose planned one policy period
-   ahead, by UR3e closed-form IK (closest solution to the previous target).
+5. Where the handle or wrist would come within HANDLE_CLEARANCE_M of the rim, the dish is
+   tipped further down (the handle steepens), planned as a smooth profile along the scoop.
+6. Each policy tick outputs the joint target that reaches the pose planned one policy period
+   ahead, by UR3e closed-form IK (the solution nearest the previous target, never another
+   arm branch: an unreachable pose holds the last target).
 
 Seeded variability (entry offset, depth, pitch, direction, timing) makes the demonstrations
 differ like a teleoperator's do.
@@ -97,7 +102,6 @@ class ScriptedExpert:
     def __init__(self, policy_period_s: float = 0.1, seed: int = 0, heading_offset_deg: float = 45.0) -> None:
         self.period_s = policy_period_s
         self.heading_offset_deg = heading_offset_deg
-        self._seed = seed
         self.rng = np.random.default_rng(seed)
         self._plan: list[Waypoint] = []
         self._t0 = 0.0
@@ -166,9 +170,9 @@ class ScriptedExpert:
         rng = self.rng
         bowl, origin = priv.bowl, priv.bowl_origin_m
         style = STYLES[priv.food.property]
-        # heading: the operator scoops along one of several headings 0-90 deg off the radial line
+        # heading: the operator scoops along one of several headings 25-85 deg off the radial line
         # from the robot base (straight out along it the wrist comes too close to the base axis):
-        # the one whose scoop point has the densest food, ties to the nearest to 45 deg
+        # the one whose drag sweeps the most food, ties to the nearest to heading_offset_deg
         mask, height, centres, fits0 = food_grid(priv)
         # search where the food lies thick (a single layer on the floor barely fills a spoon) and
         # where the dish and a drag fit along the heading; where that finds nothing, first all

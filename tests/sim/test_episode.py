@@ -80,8 +80,8 @@ def test_realtime_mode_runs_the_policy_in_its_own_thread() -> None:
         assert "late servo ticks in a row" in (res.fault or "")
     else:
         assert res.executor_state == "STOPPED"
-        assert len(res.scoops) == 1
-    assert res.loop["policy_act_ms"]["p50"] > 0  # the policy thread really produced targets
+        assert len(res.scoops) == 1 and res.scoops[0].completed
+        assert res.loop["policy_act_ms"]["p50"] > 0  # the policy thread really produced targets
     assert tel.ticks > 0
 
 

@@ -19,8 +19,9 @@ from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
 from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
 from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
-from imrl_ctrl.sim.planning import tip_pose
+from imrl_ctrl.sim.planning import heading, tip_pose
 from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.telemetry import Telemetry
@@ -51,12 +52,13 @@ def limits_from(robot: RobotConfig) -> JointLimits:
     )
 
 
-def home_q(world: World, robot: RobotConfig, heading_offset_deg: float = 45.0) -> NDArray[np.float64]:
+def home_q(
+    world: World, robot: RobotConfig, heading_offset_deg: float = DEFAULT_HEADING_OFFSET_DEG
+) -> NDArray[np.float64]:
     """Home: spoon tip above the bowl centre, dish level-ish (tipped up 5 deg), pointing along the
     expert's scoop heading; the IK solution closest to the robot config's seed."""
     o = world.bowl_origin_m
-    a = np.arctan2(o[1], o[0]) + np.deg2rad(heading_offset_deg)
-    u = np.array([np.cos(a), np.sin(a), 0.0])
+    u = heading(np.arctan2(o[1], o[0]) + np.deg2rad(heading_offset_deg))
     p = o + np.array([0.0, 0.0, world.bowl.rim_height_m + robot.home_height_above_rim_m]) - 0.02 * u
     return ik_closest(tip_pose(p, u, np.deg2rad(-5.0)), T_TOOL0_TIP, np.array(robot.home_seed_q_rad))
 

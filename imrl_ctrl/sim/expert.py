@@ -34,11 +34,11 @@ from numpy.typing import NDArray
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.planning import chord, food_grid, heading, room_along, spoon_clearance, tip_pose
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import T_TOOL0_TIP, IKError, fk_tool0, ik_closest
+from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
 from policies.geometry import EmptyMaskError, ScoopPoint, scoop_point
 
-DISH_LEN_M = 0.0445  # dish back wall to tip [m]
+DEFAULT_HEADING_OFFSET_DEG = 45.0  # preferred scoop heading off the radial line from the base [deg]
 THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop [m]
 HEADING_OFFSETS_DEG = (25.0, 45.0, 65.0, 85.0)  # scoop headings off the radial line from the base [deg]
 DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
@@ -99,7 +99,9 @@ class ScriptedExpert:
     name = "expert"
     needs_frames = False
 
-    def __init__(self, policy_period_s: float = 0.1, seed: int = 0, heading_offset_deg: float = 45.0) -> None:
+    def __init__(
+        self, policy_period_s: float = 0.1, seed: int = 0, heading_offset_deg: float = DEFAULT_HEADING_OFFSET_DEG
+    ) -> None:
         self.period_s = policy_period_s
         self.heading_offset_deg = heading_offset_deg
         self.rng = np.random.default_rng(seed)
@@ -111,7 +113,6 @@ class ScriptedExpert:
         self.heading_used_deg = heading_offset_deg
         self.relaxed = ""  # which fallback of the scoop-point search found the last point
         self.plan_info: dict[str, object] = {}  # what the last plan chose (for logs and recorders)
-        self.scoop_point_xy: NDArray[np.float64] | None = None
         self.margin_relaxed = False
 
     def reset(self, *, seed: int | None = None) -> None:
@@ -121,7 +122,6 @@ class ScriptedExpert:
         self._q_prev = None
         self._extra_t = np.zeros(1)
         self._extra = np.zeros(1)
-        self.scoop_point_xy = None
 
     # --- planning ------------------------------------------------------------------------------
     @staticmethod
@@ -207,7 +207,7 @@ class ScriptedExpert:
         s_near, s_far = chord(bowl, p_xy - origin[:2], u[:2])
         # at entry the dish trails the tip: its back must clear the near wall; the tip stops
         # style.far_wall_m short of the far wall
-        s_in = max(-0.4 * drag, s_near + DISH_LEN_M * np.cos(pitch_in) + 0.004)
+        s_in = max(-0.4 * drag, s_near + DISH_TIP_FROM_BACK_M * np.cos(pitch_in) + 0.004)
         probe_z = origin[2] + bowl.inner_bottom_z_m + 0.010  # as deep as the spoon ever goes
 
         z_rim = origin[2] + bowl.rim_height_m
@@ -239,7 +239,6 @@ class ScriptedExpert:
             s_out -= 0.001
         entry_xy = p_xy + s_in * u[:2]
         exit_xy = p_xy + max(s_out, s_in + 0.01) * u[:2]
-        self.scoop_point_xy = p_xy
         # the food surface along the path (40th percentile of the food height within 12 mm of the drag
         # segment), and the depth below it
         seg = exit_xy - entry_xy

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import T_TOOL0_DISH, T_TOOL0_TIP
+from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_DISH, T_TOOL0_TIP
 
 GRID_M = 0.002  # food mask cell size [m]
 
@@ -25,7 +25,7 @@ def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
     for x in (0.0, 0.0075):  # dish: floor and wall tops, corners and mid-points
         for y in (-0.0165, 0.0, 0.0165):
-            for z in (0.0, 0.022, 0.0445):
+            for z in (0.0, 0.022, DISH_TIP_FROM_BACK_M):
                 pts.append((t + R @ np.array([x, y, z])).tolist())
                 rad.append(0.001)
     for z in (-0.005, -0.03):  # wrist 3 housing behind the flange

@@ -49,9 +49,11 @@ def _rot_y(a: float) -> NDArray[np.float64]:
 T_TOOL0_DISH = np.eye(4)
 T_TOOL0_DISH[:3, :3] = _rot_y(DISH_BEND_RAD)
 T_TOOL0_DISH[:3, 3] = [0.0, 0.0, 0.126]
-#: T_tool0_tip: the spoon tip (front edge of the dish bottom), oriented as the dish
+#: the spoon tip (front edge of the dish bottom) lies this far ahead of the dish's back wall [m]
+DISH_TIP_FROM_BACK_M = 0.0445
+#: T_tool0_tip: the spoon tip, oriented as the dish
 T_TOOL0_TIP = T_TOOL0_DISH.copy()
-T_TOOL0_TIP[:3, 3] = T_TOOL0_DISH[:3, 3] + T_TOOL0_DISH[:3, :3] @ np.array([0.0, 0.0, 0.0445])
+T_TOOL0_TIP[:3, 3] = T_TOOL0_DISH[:3, 3] + T_TOOL0_DISH[:3, :3] @ np.array([0.0, 0.0, DISH_TIP_FROM_BACK_M])
 
 
 class IKError(RuntimeError):

@@ -23,7 +23,7 @@ from imrl_ctrl.sim.robot import ARM_GEOMS, N_JOINTS, SPOON_GEOMS, RobotModel
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets"
 ENV_CONTYPE, ENV_CONAFFINITY = 1, 6
 FOOD_CONTYPE, FOOD_CONAFFINITY = 2, 7
-_FOOD_SOLREF = (0.005, 1.0)  # time constant [s]; the damping ratio is the food's restitution_damping
+_FOOD_SOLREF_TIMECONST_S = 0.005  # stiff contacts; the damping ratio is the food's restitution_damping
 _FOOD_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 PARK_Z_M = -0.5  # removed (eaten) particles are parked below the table, out of every contact
 
@@ -115,7 +115,7 @@ class World:
         eye = self.bowl_origin_m + np.array([0.0, -0.28, 0.42])
         wb.add_camera(name="env_cam", pos=eye.tolist(), xyaxes=_look_at_xyaxes(eye, target), fovy=40.0)
         p = self.particles
-        solref = [_FOOD_SOLREF[0], self.scene.food.restitution_damping]
+        solref = [_FOOD_SOLREF_TIMECONST_S, self.scene.food.restitution_damping]
         for i in range(p.count):
             b = wb.add_body(name=f"food_{i}")
             for axis, nm in zip(np.eye(3), "xyz", strict=True):

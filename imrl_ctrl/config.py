@@ -185,8 +185,86 @@ class SimConfig(_Strict):
 class ExecutorConfig(_Strict):
     servo_hz: float = Field(default=500.0, gt=0, le=2000, description="UR e-Series servo rate")
     policy_hz: float = Field(default=10.0, gt=0, le=100)
-    max_target_age_s: float = Field(default=0.3, gt=0, description="older targets are rejected")
+
+
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+class SafetyLimitsConfig(_Strict):
+    position_margin_rad: float = Field(default=0.1, ge=0.0, le=1.0)
+    velocity_scale: float = Field(default=0.5, gt=0.0, le=1.0)
+    acceleration_max_rad_s2: Vec6 = (8.0, 8.0, 8.0, 16.0, 16.0, 16.0)
+    jerk_max_rad_s3: Vec6 = (400.0, 400.0, 400.0, 800.0, 800.0, 800.0)
+
+    @field_validator("acceleration_max_rad_s2", "jerk_max_rad_s3")
+    @classmethod
+    def _positive(cls, v: Vec6) -> Vec6:
+        if any(not (math.isfinite(x) and x > 0) for x in v):
+            raise ValueError("every entry must be a positive number")
+        return v
+
+
+class ValidationConfig(_Strict):
+    max_target_age_s: float = Field(default=0.3, gt=0, description="older targets are rejected [s]")
+
+
+class WorkspaceConfig(_Strict):
+    half_extent_xy_m: tuple[float, float] = Field(default=(0.25, 0.25), description="around the bowl origin [m]")
+    z_min_m: float = Field(default=0.0, description="above the table top [m]")
+    z_max_m: float = Field(default=0.45, gt=0.0, description="above the table top [m]")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> WorkspaceConfig:
+        if self.z_min_m >= self.z_max_m or min(self.half_extent_xy_m) <= 0:
+            raise ValueError("workspace: z_min_m must be below z_max_m and half extents positive")
+        return self
+
+
+class CarryConfig(_Strict):
+    carry_zone_height_m: float = Field(default=0.02, ge=0.0)
+    tilt_max_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
+    projection_lead_m: float = Field(default=0.02, ge=0.0)
+
+
+class MarginsConfig(_Strict):
+    spoon_m: float = Field(default=0.002, ge=0.0, le=0.02)
+    arm_m: float = Field(default=0.02, ge=0.0, le=0.1)
+
+
+class LevelIKConfig(_Strict):
+    solver: Literal["daqp", "osqp"] = "daqp"
+    max_iterations: int = Field(default=8, ge=1, le=100)
+    position_tolerance_m: float = Field(default=0.002, gt=0.0)
+
+
+class CertificationConfig(_Strict):
+    sample_spacing_m: float = Field(default=0.002, gt=0.0, le=0.02)
+    max_samples: int = Field(default=32, ge=2, le=10_000)
+
+
+class WatchdogConfig(_Strict):
+    hold_after_s: float = Field(default=0.3, gt=0.0)
+    stop_after_s: float = Field(default=1.0, gt=0.0)
     late_tick_fault_count: int = Field(default=50, ge=1, description="missed deadlines in a row that fault the run")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> WatchdogConfig:
+        if self.stop_after_s <= self.hold_after_s:
+            raise ValueError("watchdog: stop_after_s must be longer than hold_after_s")
+        return self
+
+
+class SafetyConfig(_Strict):
+    """The safety layer (configs/safety/*.yaml); see configs/safety/default.yaml for the sources."""
+
+    limits: SafetyLimitsConfig = SafetyLimitsConfig()
+    validation: ValidationConfig = ValidationConfig()
+    workspace: WorkspaceConfig = WorkspaceConfig()
+    carry: CarryConfig = CarryConfig()
+    margins: MarginsConfig = MarginsConfig()
+    level_ik: LevelIKConfig = LevelIKConfig()
+    certification: CertificationConfig = CertificationConfig()
+    watchdog: WatchdogConfig = WatchdogConfig()
 
 
 class RunConfig(_Strict):
@@ -201,24 +279,23 @@ class RunConfig(_Strict):
     seed: int = 0
     realtime: bool = False
     robot: str = "ur3e"
+    safety: str = Field(
+        default="default", description="a name in configs/safety/, a YAML path, or 'off' (validation and tracking only)"
+    )
     scoop_timeout_s: float = Field(default=12.0, gt=0)
     sim: SimConfig = SimConfig()
     executor: ExecutorConfig = ExecutorConfig()
     metrics: MetricsConfig = MetricsConfig()
 
 
-Vec6 = tuple[float, float, float, float, float, float]
-
-
 class RobotConfig(_Strict):
-    """A robot (configs/robot/*.yaml): joint limits over the 6 joints and the IK seed of its home."""
+    """A robot (configs/robot/*.yaml): its hardware joint range and speed, and the IK seed of its home."""
 
     name: str
     joint_names: tuple[str, str, str, str, str, str]
     position_min_rad: Vec6
     position_max_rad: Vec6
     velocity_max_rad_s: Vec6
-    acceleration_max_rad_s2: Vec6
     home_seed_q_rad: Vec6 = Field(description="the home pose is the IK solution closest to this [rad]")
     home_height_above_rim_m: float = Field(default=0.10, gt=0.0)
 
@@ -316,6 +393,10 @@ def load_food(name_or_path: str) -> FoodConfig:
 
 def load_robot(name_or_path: str = "ur3e") -> RobotConfig:
     return load(RobotConfig, "robot", name_or_path)
+
+
+def load_safety(name_or_path: str = "default") -> SafetyConfig:
+    return load(SafetyConfig, "safety", name_or_path)
 
 
 def load_run(name_or_path: str = "default", overrides: dict[str, Any] | None = None) -> RunConfig:

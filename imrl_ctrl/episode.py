@@ -19,14 +19,13 @@ from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
 from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
 from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
 from imrl_ctrl.sim.planning import heading, tip_pose
 from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.telemetry import Telemetry
-from safety.limits import JointLimits
-from safety.pipeline import MinimalPipeline
 
 
 class RealtimeSimClock:
@@ -44,12 +43,6 @@ class RealtimeSimClock:
     def sleep_until(self, t: float) -> None:
         self._sim.sleep_until(t)
         self._wall.sleep_until(t - self._offset)
-
-
-def limits_from(robot: RobotConfig) -> JointLimits:
-    return JointLimits.make(
-        robot.position_min_rad, robot.position_max_rad, robot.velocity_max_rad_s, robot.acceleration_max_rad_s2
-    )
 
 
 def home_q(
@@ -117,8 +110,14 @@ def run_scoops(
     backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)
     clock: Clock = RealtimeSimClock(world) if cfg.realtime else SimClock(world)
     observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px)
-    pipeline = MinimalPipeline(
-        limits_from(robot), 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz, ex_cfg.max_target_age_s
+    pipeline = build_pipeline(
+        cfg.safety,
+        robot,
+        world.bowl,
+        world.bowl_origin_m,
+        cfg.sim.table_height_m,
+        1.0 / ex_cfg.servo_hz,
+        1.0 / ex_cfg.policy_hz,
     )
     ex = Executor(backend, policy, observer, pipeline, clock, ex_cfg, telemetry, realtime=cfg.realtime)
     results: list[ScoopResult] = []
@@ -183,7 +182,12 @@ def run_scoops(
         metrics=summarize(results) if results else None,
         executor_state=ex.state.value,
         fault=ex.fault,
-        loop=loop_stats(ex.loop, telemetry, ex.inference_s),
+        loop={
+            **loop_stats(ex.loop, telemetry, ex.inference_s),
+            "safety": cfg.safety,
+            "interventions": dict(pipeline.interventions),
+            "watchdog": dict(pipeline.watchdog.counters),
+        },
         sim_seconds=world.time - sim0,
         wall_seconds=time.perf_counter() - wall0,
         loop_wall_seconds=time.perf_counter() - loop0,

@@ -25,7 +25,10 @@ from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.telemetry import Telemetry
 from imrl_ctrl.types import JointTarget, Observation, Setpoint, frozen_array
-from safety.pipeline import MinimalPipeline
+from safety.pipeline import MinimalPipeline, SafetyPipeline, Verdict
+
+#: either safety pipeline: the full layer or the bare baseline (``safety: off``)
+Pipeline = SafetyPipeline | MinimalPipeline
 
 
 class Policy(Protocol):
@@ -34,8 +37,8 @@ class Policy(Protocol):
 
     def reset(self, *, seed: int | None = None) -> None: ...
 
-    def act(self, obs: Observation) -> JointTarget:
-        """Pure compute: no I/O, no sleep."""
+    def act(self, obs: Observation) -> JointTarget | None:
+        """Pure compute: no I/O, no sleep. None: no target this period (the policy is silent)."""
         ...
 
 
@@ -139,7 +142,7 @@ class Executor:
         backend: Backend,
         policy: Policy,
         observer: ObservationSource,
-        pipeline: MinimalPipeline,
+        pipeline: Pipeline,
         clock: Clock,
         config: ExecutorConfig,
         telemetry: Telemetry,
@@ -167,8 +170,13 @@ class Executor:
             raise RuntimeError(f"executor can only start from IDLE, it is {self.state.value}")
         st = self.backend.read_state()
         now = self.clock.now()
-        self.pipeline.reset(np.asarray(st.q), now)
+        verdict = self.pipeline.reset(np.asarray(st.q), now)
         self.loop = RateLoop(self.clock, self.servo_period_s, t0=now)
+        if not verdict.ok:  # the layer cannot certify any motion from here: do not start
+            self.state = State.RUNNING
+            self._intervention(now, verdict)
+            self._fault(verdict.reason)
+            return
         self._next_policy_t = now
         if self.realtime:
             # The policy thread shares the GIL with the servo loop: with CPython's default 5 ms
@@ -216,6 +224,7 @@ class Executor:
         self.policy.reset(seed=seed)
         self._last_target = None
         self.observer.reset()
+        self.pipeline.new_segment()
         now = self.clock.now()
         self._next_policy_t = now
 
@@ -230,15 +239,19 @@ class Executor:
         self.inference_s.append(time.perf_counter() - t0)
         self._submit(target, now)
 
-    def _submit(self, target: JointTarget, now: float) -> None:
+    def _submit(self, target: JointTarget | None, now: float) -> None:
         self.policy_steps += 1
+        if target is None:  # the policy had nothing to say this period
+            return
         self._last_target = target
         verdict = self.pipeline.submit(target.q, target.t_obs, now)
         if not verdict.ok:
-            self.rejected_targets += 1
-            self.telemetry.event(
-                now, "intervention", stage=verdict.stage, reason=verdict.reason, magnitude=verdict.magnitude
-            )
+            if verdict.stage == "validate" or verdict.reason.startswith("cannot"):
+                self.rejected_targets += 1
+            self._intervention(now, verdict)
+
+    def _intervention(self, now: float, v: Verdict) -> None:
+        self.telemetry.event(now, "intervention", stage=v.stage, reason=v.reason, magnitude=round(v.magnitude, 6))
 
     def run_until(self, done: Callable[[JointTarget | None], bool], timeout_s: float) -> SegmentResult:
         """Run both loops until ``done(last_target)`` is true, ``timeout_s`` passes, or a fault."""
@@ -272,31 +285,49 @@ class Executor:
             t0 = time.perf_counter()
             out = self.pipeline.step(now)
             t1 = time.perf_counter()
+            for v in out.verdicts:
+                self._intervention(now, v)
             if out.stop:
-                for v in out.verdicts:
-                    self.telemetry.event(now, "intervention", stage=v.stage, reason=v.reason)
-                self._fault("last-line check refused the setpoint: " + "; ".join(v.reason for v in out.verdicts))
+                self._fault("safety layer stopped the robot: " + "; ".join(v.reason for v in out.verdicts))
                 return SegmentResult("fault", now, self._last_target)
             sp = Setpoint(t=now, q=frozen_array(out.q), dq=frozen_array(out.dq), ddq=frozen_array(out.ddq))
             try:
                 self.backend.command(sp)
                 state = self.backend.read_state()
             except BackendError as err:
+                self.pipeline.watchdog.backend(False, str(err))
                 self._fault(f"backend error: {err}")
                 return SegmentResult("fault", now, self._last_target)
             t2 = time.perf_counter()
             goal, _ = self.pipeline.goal(now)
+            tm = self.pipeline.times
             self.telemetry.tick(
-                (tick.scheduled, tick.actual, tick.lateness, dt_policy, t1 - t0, t2 - t1, dt_wait),
-                (goal, out.q, out.dq, np.asarray(state.q)),
+                (
+                    tick.scheduled,
+                    tick.actual,
+                    tick.lateness,
+                    dt_policy,
+                    t1 - t0 + tm.validate + tm.level_ik,
+                    t2 - t1,
+                    dt_wait,
+                    tm.validate,
+                    tm.level_ik,
+                    tm.timing,
+                    tm.certify,
+                    tm.samples,
+                    self.pipeline.mode_code,
+                    float(self.pipeline.loaded),
+                ),
+                (goal, out.q, out.dq, out.ddq, np.asarray(state.q), np.asarray(state.dq)),
             )
-            if state.protective_stop:
-                self._fault("protective stop")
+            tm.clear()
+            reason = self.pipeline.watchdog.backend(state.protective_stop, state.fault)
+            if reason is not None:
+                self._fault(reason)
                 return SegmentResult("fault", now, self._last_target)
-            if loop.consecutive_late >= self.cfg.late_tick_fault_count:
-                self._fault(
-                    f"{loop.consecutive_late} late servo ticks in a row (a deadline missed by over half a period)"
-                )
+            reason = self.pipeline.watchdog.deadlines(loop.consecutive_late)
+            if reason is not None:
+                self._fault(reason)
                 return SegmentResult("fault", now, self._last_target)
             if done(self._last_target):
                 return SegmentResult("done", now, self._last_target)

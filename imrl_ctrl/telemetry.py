@@ -18,8 +18,25 @@ from numpy.typing import NDArray
 
 #: per-tick columns: times [s], section timings [s], then 6-vectors [rad]
 #: dt_wait is the time spent in the clock's sleep_until: physics stepping in sim, idle in realtime
-SCALARS = ("t_scheduled", "t_actual", "lateness", "dt_policy", "dt_safety", "dt_command", "dt_wait")
-VECTORS = ("q_target", "q_setpoint", "dq_setpoint", "q_measured")
+#: dt_validate .. dt_certify: the safety stages' share of it (validate and level_ik run when a target
+#: arrives); certify_samples: configurations certified this tick; mode 0 tracking, 1 braking, 2 holding
+SCALARS = (
+    "t_scheduled",
+    "t_actual",
+    "lateness",
+    "dt_policy",
+    "dt_safety",
+    "dt_command",
+    "dt_wait",
+    "dt_validate",
+    "dt_level_ik",
+    "dt_timing",
+    "dt_certify",
+    "certify_samples",
+    "mode",
+    "loaded",
+)
+VECTORS = ("q_target", "q_setpoint", "dq_setpoint", "ddq_setpoint", "q_measured", "dq_measured")
 
 
 @dataclass

@@ -1,21 +1,53 @@
 """The ordered chain from a policy's joint target to a servo setpoint; each stage gives a verdict.
 
-Stages here: (1) validation of the target, (3) time parameterization by the tracking filter,
-(5) a last-line check of the setpoint. The level-spoon projection (2) and the clearance
-certification (4) slot in between.
+On a new target (policy rate):
+  1. validation: 6 finite numbers, within the position limits, no older than ``max_target_age_s``;
+     otherwise dropped (the robot keeps its last safe target);
+  2. level spoon: a loaded spoon's target near or in the carry zone is projected by the
+     differential-IK QP so that the dish's tilt stays within the bound (``safety.level_ik``).
+Every servo tick:
+  3. time parameterization: one Ruckig update toward a first-order hold of the targets
+     (``safety.timing``), under velocity, acceleration and jerk limits;
+  4. certification: the candidate setpoint AND the whole jerk-limited stop from it are checked
+     against the joint limits, the workspace, the carry-zone tilt bound and the clearance margins
+     to the bowl mesh and the table (``safety.collision``). A candidate that fails is not sent:
+     the robot follows the stop certified one tick earlier and holds; a new valid target resumes;
+  5. last line: the setpoint itself is finite and within every joint limit, or the robot stops.
+The watchdogs (``safety.watchdog``) run alongside: a silent policy makes it decelerate and hold,
+then stop.
+
+``MinimalPipeline`` (``safety: off``) keeps only stages 1, a velocity- and acceleration-limited
+tracking filter, and 5: the baseline the full layer is compared against.
 """
 
 from __future__ import annotations
 
+import enum
+import time
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from safety.limits import JointLimits
+from safety.collision import CollisionModel
+from safety.kinematics import Kinematics
+from safety.level_ik import LevelSpoonIK
+from safety.limits import CartesianLimits, JointLimits
+from safety.timing import State, TimeParameterizer, TimingError
 from safety.tracking import TrackingFilter
+from safety.watchdog import Action, Watchdog
 
 FloatArray = NDArray[np.float64]
+
+#: numerical tolerance of the last-line check: relative on velocity and acceleration, absolute on position
+LIMIT_REL_TOL = 1e-6
+POSITION_TOL_RAD = 1e-9
+#: the tilt bound's numerical tolerance [rad]
+TILT_TOL_RAD = 1e-6
+#: the first-order hold asks at most this fraction of a joint's velocity limit
+HOLD_SPEED_FRACTION = 0.5
+STAGES = ("validate", "level_ik", "timing", "certify", "watchdog", "last_line")
 
 
 @dataclass(frozen=True)
@@ -32,7 +64,7 @@ class Verdict:
 @dataclass(frozen=True)
 class PipelineOutput:
     """A setpoint q, dq, ddq, each shape (6,) [rad, rad/s, rad/s^2], with ``stop`` True when the
-    last-line check refused it (the caller must stop the robot)."""
+    robot must stop (the last-line check refused it, or a watchdog stopped the run)."""
 
     q: FloatArray
     dq: FloatArray
@@ -65,58 +97,387 @@ def validate_target(
     return Verdict("validate", True), a
 
 
-class MinimalPipeline:
-    """Validate -> first-order hold + tracking filter -> last-line check, one ``step`` per servo tick.
+def last_line(q: FloatArray, dq: FloatArray, ddq: FloatArray, limits: JointLimits) -> Verdict:
+    """Stage 5: the setpoint itself is finite and within every joint limit."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))):
+        return Verdict("last_line", False, "setpoint is not finite")
+    if not limits.within_position(q, tol=POSITION_TOL_RAD):
+        return Verdict("last_line", False, "setpoint outside position limits")
+    if np.any(np.abs(dq) > limits.velocity_max * (1 + LIMIT_REL_TOL)):
+        return Verdict("last_line", False, "setpoint velocity over its limit")
+    if np.any(np.abs(ddq) > limits.acceleration_max * (1 + LIMIT_REL_TOL)):
+        return Verdict("last_line", False, "setpoint acceleration over its limit")
+    return Verdict("last_line", True)
 
-    Rejected targets are dropped: the goal stays the last safe target (the robot holds there).
-    """
 
-    def __init__(self, limits: JointLimits, servo_dt_s: float, hold_period_s: float, max_target_age_s: float) -> None:
+@dataclass
+class StageTimes:
+    """Wall time [s] each stage took on the last call (0 when it did not run)."""
+
+    validate: float = 0.0
+    level_ik: float = 0.0
+    timing: float = 0.0
+    certify: float = 0.0
+    samples: int = 0
+
+    def clear(self) -> None:
+        self.validate = self.level_ik = self.timing = self.certify = 0.0
+        self.samples = 0
+
+
+class _HoldReference:
+    """Validation and the first-order hold: an accepted target becomes the goal over one policy
+    period, moving linearly from where the goal was; rejected targets are dropped."""
+
+    loaded = False
+
+    def __init__(self, limits: JointLimits, hold_period_s: float, max_target_age_s: float, watchdog: Watchdog) -> None:
         self.limits = limits
-        self.dt = servo_dt_s
+        self.watchdog = watchdog
+        self.times = StageTimes()
         self.hold_period_s = hold_period_s
         self.max_age_s = max_target_age_s
-        self.filter = TrackingFilter(limits, np.zeros(6), servo_dt_s)
         self._from = np.zeros(6)
         self._to = np.zeros(6)
         self._t_start = 0.0
+        self._duration_s = hold_period_s
+        self.interventions: Counter[str] = Counter()
 
-    def reset(self, q: FloatArray, now: float) -> None:
-        """Start at rest at q (6,) [rad], holding it."""
-        self.filter.reset(q)
+    @property
+    def mode_code(self) -> int:
+        """For telemetry: 0 tracking, 1 braking, 2 holding."""
+        return 0
+
+    def _reset_hold(self, q: FloatArray, now: float) -> None:
         self._from = np.array(q, dtype=np.float64)
         self._to = self._from.copy()
         self._t_start = now
 
     def goal(self, now: float) -> tuple[FloatArray, FloatArray]:
         """The first-order hold goal at ``now``: position (6,) [rad] and its velocity (6,) [rad/s]."""
-        s = (now - self._t_start) / self.hold_period_s
+        s = (now - self._t_start) / self._duration_s
         if s >= 1.0:
             return self._to, np.zeros(6)
         s = max(s, 0.0)
-        return self._from + s * (self._to - self._from), (self._to - self._from) / self.hold_period_s
+        return self._from + s * (self._to - self._from), (self._to - self._from) / self._duration_s
+
+    def _accept(self, a: FloatArray, now: float, start: FloatArray | None = None) -> None:
+        """The goal ramps to ``a`` over one policy period, or longer where that would ask any
+        joint for more than HOLD_SPEED_FRACTION of its velocity limit (a jumping policy)."""
+        self._from = self.goal(now)[0] if start is None else np.array(start, dtype=np.float64)
+        self._to = a
+        self._t_start = now
+        need = float(np.max(np.abs(a - self._from) / (HOLD_SPEED_FRACTION * self.limits.velocity_max)))
+        self._duration_s = max(self.hold_period_s, need)
+
+    def new_segment(self) -> None:
+        """A new scoop begins (the spoon was emptied)."""
+
+
+class MinimalPipeline(_HoldReference):
+    """Validate -> first-order hold + tracking filter -> last-line check, one ``step`` per servo tick."""
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        servo_dt_s: float,
+        hold_period_s: float,
+        max_target_age_s: float,
+        watchdog: Watchdog | None = None,
+    ) -> None:
+        super().__init__(limits, hold_period_s, max_target_age_s, watchdog or Watchdog(0.3, 1.0, 50))
+        self.dt = servo_dt_s
+        self.filter = TrackingFilter(limits, np.zeros(6), servo_dt_s)
+
+    def reset(self, q: FloatArray, now: float) -> Verdict:
+        """Start at rest at q (6,) [rad], holding it."""
+        self.filter.reset(q)
+        self._reset_hold(q, now)
+        return Verdict("reset", True)
 
     def submit(self, q: object, t_obs: float, now: float) -> Verdict:
         """Offer a new target; on acceptance the goal moves to it over one hold period."""
+        t0 = time.perf_counter()
         verdict, a = validate_target(q, t_obs, now, self.limits, self.max_age_s)
+        self.times.validate = time.perf_counter() - t0
         if a is not None:
-            self._from, _ = self.goal(now)
-            self._to = a
-            self._t_start = now
+            self._accept(a, now)
+        else:
+            self.interventions[verdict.stage] += 1
         return verdict
 
     def step(self, now: float) -> PipelineOutput:
+        t0 = time.perf_counter()
         g, gv = self.goal(now)
-        self.filter.step(g, gv)
+        self.filter.step(g, gv, self._to)
+        self.times.timing = time.perf_counter() - t0
         q, dq, ddq = self.filter.q.copy(), self.filter.dq.copy(), self.filter.ddq.copy()
+        v = last_line(q, dq, ddq, self.limits)
+        return PipelineOutput(q, dq, ddq, not v.ok, () if v.ok else (v,))
+
+
+class Mode(enum.Enum):
+    TRACK = "track"
+    BRAKE = "brake"
+    HOLD = "hold"
+
+
+class SafetyPipeline(_HoldReference):
+    """The full layer (stages 1-5 and the silence watchdog); see the module docstring."""
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        cartesian: CartesianLimits,
+        kinematics: Kinematics,
+        collision: CollisionModel,
+        level_ik: LevelSpoonIK,
+        watchdog: Watchdog,
+        *,
+        servo_dt_s: float,
+        hold_period_s: float,
+        max_target_age_s: float,
+        projection_lead_m: float,
+        sample_spacing_m: float,
+        max_samples: int,
+    ) -> None:
+        super().__init__(limits, hold_period_s, max_target_age_s, watchdog)
+        self.cart = cartesian
+        self.kin = kinematics
+        self.collision = collision
+        self.level_ik = level_ik
+        self.timing = TimeParameterizer(limits, servo_dt_s)
+        self.dt = servo_dt_s
+        self.projection_lead_m = projection_lead_m
+        self.sample_spacing_m = sample_spacing_m
+        self.max_samples = max_samples
+        self.mode = Mode.HOLD
+        self.loaded = False
+        self.brake_reason = ""
+
+    @property
+    def mode_code(self) -> int:
+        return (Mode.TRACK, Mode.BRAKE, Mode.HOLD).index(self.mode)
+
+    # --- the carry rule --------------------------------------------------------------------------
+    def _tip_and_tilt(self, q: FloatArray) -> tuple[FloatArray, float]:
+        self.kin.forward(q)
+        return self.kin.tip_position(), self.kin.tilt_rad()
+
+    def in_carry_zone(self, tip: FloatArray, loaded: bool) -> bool:
+        return loaded and bool(tip[2] > self.cart.rim_z_m + self.cart.carry_zone_height_m)
+
+    def _dips(self, tip: FloatArray) -> bool:
+        """The tip is below the rim plane over the bowl: from now on the spoon may carry food."""
+        return bool(tip[2] < self.cart.rim_z_m) and self.cart.over_bowl(tip)
+
+    # --- lifecycle -------------------------------------------------------------------------------
+    def reset(self, q: FloatArray, now: float) -> Verdict:
+        """Start at rest at q (6,) [rad]. The verdict is not ok when q itself is not safe (the
+        caller must not start: the layer cannot certify any motion from there)."""
+        self.timing.reset(q)
+        self._reset_hold(q, now)
+        self.watchdog.reset(now)
+        self.mode = Mode.HOLD
+        tip, _ = self._tip_and_tilt(np.asarray(q, dtype=np.float64))
+        self.loaded = self._dips(tip)
+        reason = self._certify_state(self.timing.state)
+        if reason:
+            return Verdict("certify", False, f"the start configuration is not safe: {reason}")
+        return Verdict("reset", True)
+
+    def new_segment(self) -> None:
+        self.loaded = False
+
+    # --- a new target ----------------------------------------------------------------------------
+    def submit(self, q: object, t_obs: float, now: float) -> Verdict:
+        """Validate (and, for a loaded spoon near the carry zone, level) a new target."""
+        t0 = time.perf_counter()
+        verdict, a = validate_target(q, t_obs, now, self.limits, self.max_age_s)
+        t1 = time.perf_counter()
+        self.times.validate, self.times.level_ik = t1 - t0, 0.0
+        if a is None:
+            self.interventions[verdict.stage] += 1
+            return verdict
+        tip, _ = self._tip_and_tilt(a)
+        if (self.loaded or self._dips(self.kin.tip_position())) and tip[2] > (
+            self.cart.rim_z_m + self.cart.carry_zone_height_m - self.projection_lead_m
+        ):
+            proj = self.level_ik.project(a)
+            self.times.level_ik = time.perf_counter() - t1
+            if not proj.ok:
+                self.interventions["level_ik"] += 1
+                return Verdict("level_ik", False, f"cannot level the spoon at this target: {proj.reason}")
+            if proj.changed:
+                self.interventions["level_ik"] += 1
+                before, after = np.rad2deg(proj.tilt_before_rad), np.rad2deg(proj.tilt_after_rad)
+                change = float(np.max(np.abs(proj.q - a)))
+                verdict = Verdict("level_ik", False, f"tilt {before:.1f} deg projected to {after:.1f}", change)
+                a = np.asarray(proj.q, dtype=np.float64)
+        self.watchdog.target_received(now)
+        if self.mode is Mode.TRACK:
+            self._accept(a, now)
+        else:  # resume from a stop: the hold starts where the robot is
+            self._accept(a, now, start=self.timing.state.q)
+            self.mode = Mode.TRACK
+        return verdict
+
+    # --- certification ---------------------------------------------------------------------------
+    def _certify_config(self, q: FloatArray, extra_m: float, extra_rad: FloatArray, loaded: bool) -> str:
+        """'' when every configuration within ``extra_rad`` (6,) per joint of q, whose points lie
+        within ``extra_m`` of q's, is safe; else the reason."""
+        if not (
+            np.all(q - extra_rad >= self.limits.position_min - POSITION_TOL_RAD)
+            and np.all(q + extra_rad <= self.limits.position_max + POSITION_TOL_RAD)
+        ):
+            j = int(np.argmax(np.maximum(self.limits.position_min - q, q - self.limits.position_max) + extra_rad))
+            return f"joint {j} would pass its position limit"
+        hit = self.collision.check(q, extra_m)  # runs forward kinematics at q
+        if hit is not None:
+            return hit
+        tip = self.kin.tip_position()
+        out = self.cart.workspace_excess_m(tip) + extra_m
+        if out > 0.0:
+            return f"the spoon tip would leave the workspace (by up to {out:.3f} m)"
+        carry = loaded or self._dips(tip)
+        if carry and tip[2] + extra_m > self.cart.rim_z_m + self.cart.carry_zone_height_m:
+            # the dish turns by at most the sum of the joint turns
+            tilt = self.kin.tilt_rad() + float(np.sum(extra_rad))
+            if tilt > self.cart.tilt_max_rad + TILT_TOL_RAD:
+                return f"a loaded spoon would tilt up to {np.rad2deg(tilt):.1f} deg in the carry zone"
+        return ""
+
+    def _certify_state(self, s: State, prev: State | None = None) -> str:
+        """'' when the state, the whole stop from it and (given ``prev``) the tick of motion from
+        ``prev`` to it are safe; else the first reason.
+
+        Coverage: a time interval of the stop is certified by one check at its midpoint, with
+        the clearances, the workspace and the tilt bound tightened by how far the robot can move
+        in half the interval (per joint |v| h + a_max h^2 / 2 from the midpoint's velocity, times
+        the collision model's Lipschitz bound).
+        An interval that fails is bisected until it is shorter than ``sample_spacing_m`` of
+        motion; a check that still fails there is a violation. Far from everything one check
+        covers a long stop; near the bowl the stop is certified in pieces of a few mm.
+        """
+        if np.any(np.abs(s.dq) > self.limits.velocity_max * (1 + LIMIT_REL_TOL)):
+            return "velocity over its limit"
+        if np.any(np.abs(s.ddq) > self.limits.acceleration_max * (1 + LIMIT_REL_TOL)):
+            return "acceleration over its limit"
+        loaded = self.loaded
+        lip = self.collision.lipschitz_m_per_rad
+        checks = 0
+        if prev is not None:  # the tick of motion that leads to s (each joint moves monotonically in it)
+            dq = np.abs(s.q - prev.q)
+            reason = self._certify_config(0.5 * (s.q + prev.q), 0.5 * float(lip @ dq), 0.5 * dq, loaded)
+            checks += 1
+            if reason:
+                self.times.samples = checks
+                return reason
+        try:
+            traj = self.timing.braking_trajectory(s)
+        except TimingError as err:
+            return str(err)
+        T = traj.duration_s
+        amax = self.limits.acceleration_max
+        max_extra = self.collision.max_extra_margin_m
+        stack = [(0.0, T)]
+        reason = ""
+        while stack:
+            a, b = stack.pop()
+            half = 0.5 * (b - a)
+            q_mid, v_mid = traj.position_velocity(a + half)
+            # within half a piece of its midpoint a joint moves at most |v| h + a_max h^2 / 2
+            reach = np.abs(v_mid) * half + 0.5 * amax * half * half
+            extra_m = float(lip @ reach)
+            if extra_m <= max_extra:
+                checks += 1
+                if checks > self.max_samples:
+                    reason = f"the stop needs more than {self.max_samples} checks to certify"
+                    break
+                reason = self._certify_config(q_mid, extra_m, reach, loaded)
+                if not reason:
+                    continue
+                if 2.0 * extra_m <= self.sample_spacing_m:
+                    break
+            stack.append((a + half, b))
+            stack.append((a, a + half))
+            reason = ""
+        self.times.samples = checks
+        return reason
+
+    # --- one servo tick --------------------------------------------------------------------------
+    def _brake(self, reason: str, verdicts: list[Verdict], stage: str, magnitude: float = 0.0) -> None:
+        if self.mode is Mode.TRACK:
+            self.interventions[stage] += 1
+            verdicts.append(Verdict(stage, False, f"braking to a stop: {reason}", magnitude))
+            self.brake_reason = reason
+        self.mode = Mode.BRAKE
+
+    def step(self, now: float) -> PipelineOutput:
         verdicts: list[Verdict] = []
-        bad = not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)))
-        if bad:
-            verdicts.append(Verdict("last_line", False, "setpoint is not finite"))
-        elif not self.limits.within_position(q, tol=1e-9):
-            verdicts.append(Verdict("last_line", False, "setpoint outside position limits"))
-            bad = True
-        elif np.any(np.abs(dq) > self.limits.velocity_max + 1e-9):
-            verdicts.append(Verdict("last_line", False, "setpoint velocity over its limit"))
-            bad = True
-        return PipelineOutput(q, dq, ddq, bad, tuple(verdicts))
+        action, why = self.watchdog.silence(now)
+        if action is Action.STOP:
+            self.interventions["watchdog"] += 1
+            s = self.timing.state
+            return PipelineOutput(s.q, s.dq, s.ddq, True, (Verdict("watchdog", False, why),))
+        if action is Action.HOLD and self.mode is Mode.TRACK:
+            self._brake(why, verdicts, "watchdog")
+        t0 = time.perf_counter()
+        if self.mode is Mode.TRACK:
+            g, gv = self.goal(now)
+            try:
+                cand = self.timing.track(g, gv)
+            except TimingError as err:
+                cand = None
+                self._brake(str(err), verdicts, "timing")
+            t1 = time.perf_counter()
+            self.times.timing = t1 - t0
+            if cand is not None:
+                reason = self._certify_state(cand, self.timing.state)
+                self.times.certify = time.perf_counter() - t1
+                if reason:
+                    self._brake(reason, verdicts, "certify")
+                    t0 = time.perf_counter()
+                    stop = self._brake_step()
+                    self.times.timing += time.perf_counter() - t0
+                    if stop is not None and verdicts:
+                        change = float(np.max(np.abs(cand.q - stop.q)))
+                        verdicts[-1] = Verdict(verdicts[-1].stage, False, verdicts[-1].reason, change)
+                    cand = stop
+                if cand is None:
+                    return self._stop_output(verdicts)
+                self.timing.commit(cand)
+        elif self.mode is Mode.BRAKE:
+            stop = self._brake_step()
+            self.times.timing = time.perf_counter() - t0
+            if stop is None:
+                return self._stop_output(verdicts)
+            self.timing.commit(stop)
+        s = self.timing.state
+        tip, _ = self._tip_and_tilt(s.q)
+        if not self.loaded and self._dips(tip):
+            self.loaded = True
+        v = last_line(s.q, s.dq, s.ddq, self.limits)
+        if not v.ok:
+            self.interventions["last_line"] += 1
+            verdicts.append(v)
+        return PipelineOutput(s.q.copy(), s.dq.copy(), s.ddq.copy(), not v.ok, tuple(verdicts))
+
+    def _brake_step(self) -> State | None:
+        """Follow the certified stop; at rest, hold. None when Ruckig cannot brake (then the robot
+        must stop: there is no certified way left)."""
+        try:
+            s = self.timing.brake()
+        except TimingError as err:
+            self.brake_reason = str(err)
+            return None
+        if s.at_rest() and not np.any(np.abs(s.ddq) > 1e-9):
+            self.mode = Mode.HOLD
+            s = State.rest(s.q)
+        return s
+
+    def _stop_output(self, verdicts: list[Verdict]) -> PipelineOutput:
+        self.interventions["timing"] += 1
+        verdicts.append(Verdict("timing", False, f"cannot brake: {self.brake_reason}"))
+        s = self.timing.state
+        return PipelineOutput(s.q.copy(), s.dq.copy(), s.ddq.copy(), True, tuple(verdicts))

@@ -31,8 +31,10 @@ class TrackingFilter:
         self.dq = np.zeros(6)
         self.ddq = np.zeros(6)
 
-    def step(self, goal: FloatArray, goal_velocity: FloatArray) -> None:
-        """Move toward ``goal`` (6,) [rad] that itself moves at ``goal_velocity`` (6,) [rad/s].
+    def step(self, goal: FloatArray, goal_velocity: FloatArray, final: FloatArray | None = None) -> None:
+        """Move toward ``goal`` (6,) [rad] that itself moves at ``goal_velocity`` (6,) [rad/s]
+        and will come to rest at ``final`` (6,) [rad] (default: the goal): never faster than the
+        speed from which the filter can still stop there.
 
         Integration is semi-implicit (q += dq_new * dt), the same model the braking bound assumes,
         so a reachable static goal is approached without overshoot and met exactly.
@@ -44,6 +46,11 @@ class TrackingFilter:
         adt = amax * dt
         v_brake = (-adt + np.sqrt(adt * adt + 2.0 * amax * np.abs(err))) * np.sign(err)
         v_des = np.clip(goal_velocity + v_brake, -vmax, vmax)
+        if final is not None:
+            ef = final - self.q
+            v_stop = -adt + np.sqrt(adt * adt + 2.0 * amax * np.abs(ef))
+            toward = np.sign(v_des) * np.sign(ef) > 0.0
+            v_des = np.where(toward, np.sign(v_des) * np.minimum(np.abs(v_des), v_stop), v_des)
         dv = np.clip(v_des - self.dq, -adt, adt)
         new_dq = np.clip(self.dq + dv, -vmax, vmax)
         new_q = self.q + new_dq * dt

@@ -8,6 +8,7 @@ scoops: 3
 seed: 0
 realtime: false
 robot: ur3e
+safety: default            # configs/safety/default.yaml; "off" keeps only validation and tracking
 scoop_timeout_s: 12.0
 sim:
   physics_dt_s: 0.004        # physics at 250 Hz, every 2nd servo tick (DESIGN: same outcome as 0.002, half the cost)
@@ -18,8 +19,6 @@ sim:
 executor:
   servo_hz: 500.0            # UR e-Series servo rate
   policy_hz: 10.0
-  max_target_age_s: 0.3
-  late_tick_fault_count: 50
 metrics:
   min_amount_particles: 2    # a scoop must carry at least this many particles
   spill_min_particles: 1     # one particle outside the bowl is a spill

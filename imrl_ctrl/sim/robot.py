@@ -13,20 +13,10 @@ from numpy.typing import NDArray
 from ur_analytic_ik import ur3e
 
 from imrl_ctrl.types import JOINT_NAMES
+from safety.collision import ARM_GEOMS as SAFETY_ARM_GEOMS
 
 N_JOINTS = 6
-ARM_GEOMS = frozenset(
-    {
-        "shoulder_geom",
-        "shoulder_housing_geom",
-        "upper_arm_geom",
-        "elbow_geom",
-        "forearm_geom",
-        "wrist_1_geom",
-        "wrist_2_geom",
-        "wrist_3_geom",
-    }
-)
+ARM_GEOMS = frozenset(SAFETY_ARM_GEOMS)  # one list: the safety layer checks the same link geoms
 SPOON_GEOMS = frozenset(
     {"spoon_mount", "spoon_handle", "spoon_bottom", "spoon_back", "spoon_left", "spoon_right", "spoon_lip"}
 )

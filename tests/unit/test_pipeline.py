@@ -18,9 +18,13 @@ HOLD = 0.1  # 10 Hz policy
 MAX_AGE = 0.3
 TOL = 1e-9
 
-# configs/robot/ur3e.yaml
+# UR3e with the default margins (configs/safety/default.yaml)
 LIMITS = JointLimits.make(
-    np.full(6, -6.183), np.full(6, 6.183), [1.571, 1.571, 1.571, 3.142, 3.142, 3.142], [4.0, 4.0, 4.0, 8.0, 8.0, 8.0]
+    np.full(6, -6.183),
+    np.full(6, 6.183),
+    [1.571, 1.571, 1.571, 3.142, 3.142, 3.142],
+    [4.0, 4.0, 4.0, 8.0, 8.0, 8.0],
+    [100.0, 100.0, 100.0, 200.0, 200.0, 200.0],
 )
 GOOD = np.array([0.5, -1.0, 1.5, -0.5, 0.8, -1.2])
 
@@ -96,7 +100,7 @@ def test_validate_rejects_a_non_finite_observation_time() -> None:
 
 
 def test_first_order_hold_goal_moves_linearly_over_the_hold_period() -> None:
-    q0 = np.array([0.0, 0.5, -0.5, 1.0, 0.0, 0.25])
+    q0 = GOOD - 0.1 * np.array([1.0, -1.0, 2.0, 0.5, -0.5, 1.0])  # a step the hold takes in 0.5 s
     p = MinimalPipeline(LIMITS, DT, 0.5, MAX_AGE)  # hold 0.5 s: the fractions below are exact
     p.reset(q0, 1.0)
     g, gv = p.goal(1.0)
@@ -111,13 +115,27 @@ def test_first_order_hold_goal_moves_linearly_over_the_hold_period() -> None:
         assert np.array_equal(g, GOOD) and np.array_equal(gv, np.zeros(6))
 
 
+def test_a_jump_stretches_the_hold_to_half_the_velocity_limit() -> None:
+    """A target too far for one period is ramped to at half of each joint's velocity limit."""
+    p = MinimalPipeline(LIMITS, DT, 0.1, MAX_AGE)
+    p.reset(np.zeros(6), 0.0)
+    jump = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.5])
+    assert p.submit(jump, 0.0, 0.0).ok
+    duration = 1.0 / (0.5 * 1.571)  # joint 0 needs the longest
+    _, gv = p.goal(0.0)
+    assert np.max(np.abs(gv) / LIMITS.velocity_max) == pytest.approx(0.5)
+    np.testing.assert_allclose(p.goal(duration / 2)[0], jump / 2, atol=1e-12)
+    assert np.array_equal(p.goal(duration + 1e-9)[0], jump)
+
+
 def test_a_new_target_mid_hold_starts_from_the_current_goal() -> None:
     p = MinimalPipeline(LIMITS, DT, 0.5, MAX_AGE)
     p.reset(np.zeros(6), 0.0)
-    p.submit(GOOD, 0.0, 0.0)
+    step = 0.1 * GOOD  # each joint at most 0.15 rad: no joint asked past half its speed
+    p.submit(step, 0.0, 0.0)
     mid, _ = p.goal(0.25)
-    np.testing.assert_allclose(mid, 0.5 * GOOD, atol=1e-12)
-    new = -GOOD
+    np.testing.assert_allclose(mid, 0.5 * step, atol=1e-12)
+    new = -step
     p.submit(new, 0.25, 0.25)
     g, gv = p.goal(0.25)
     np.testing.assert_allclose(g, mid, atol=1e-12)  # no jump
@@ -276,6 +294,7 @@ def _lim(**kw: object) -> JointLimits:
         "position_max": np.ones(6),
         "velocity_max": np.ones(6),
         "acceleration_max": np.ones(6),
+        "jerk_max": np.ones(6),
     }
     args.update(kw)
     return JointLimits.make(**args)
@@ -307,6 +326,7 @@ def test_joint_limits_make_rejects_min_not_below_max(kw: dict[str, object]) -> N
         {"velocity_max": -np.ones(6)},
         {"acceleration_max": np.array([1, 1, 1, 1, 1, 0.0])},
         {"acceleration_max": np.array([1, -2.0, 1, 1, 1, 1])},
+        {"jerk_max": np.array([1, 1, 1, 0.0, 1, 1])},
     ],
 )
 def test_joint_limits_make_rejects_non_positive_limits(kw: dict[str, object]) -> None:

@@ -1,0 +1,102 @@
+"""``imrl-safety-check SCENARIO.yaml ... [--json PATH]``: run safety scenarios through the full
+executor on the sim backend and check the invariants.
+
+Exit 0 when every invariant held in every scenario, 1 when any was violated, 2 for a bad
+scenario file (its line and the reason).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.config import ConfigError
+from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, run_scenario
+from imrl_ctrl.sim.foods import SceneError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="imrl-safety-check",
+        description="Run safety scenarios (YAML) through the executor and the safety layer; check the invariants.",
+    )
+    p.add_argument("scenarios", nargs="+", type=Path, help="scenario files (.yaml), or folders of them")
+    p.add_argument("--json", type=Path, help="also write the full report here")
+    return p
+
+
+def _files(paths: list[Path]) -> list[Path]:
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(p.glob("*.yaml"))
+            if not found:
+                raise ConfigError(f"{p}: folder holds no .yaml scenario files")
+            out.extend(found)
+        elif not p.is_file():
+            raise ConfigError(f"{p}: no such scenario file")
+        else:
+            out.append(p)
+    return out
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.3e}"
+
+
+def print_report(rep: ScenarioReport, wall_s: float) -> None:
+    mark = "PASS" if rep.ok else "FAIL"
+    print(f"[{mark}] {rep.name}  ({rep.ticks} ticks, {wall_s:.1f} s)  final state {rep.final_state}")
+    if rep.fault:
+        print(f"       fault: {rep.fault}")
+    for inv in rep.invariants:
+        flag = "ok " if inv.ok else "VIOLATED"
+        print(f"       {flag:8s} {inv.name:45s} worst {_fmt(inv.worst):>10s}  limit {_fmt(inv.limit)}")
+    if rep.interventions:
+        print("       interventions: " + ", ".join(f"{k} {v}" for k, v in sorted(rep.interventions.items())))
+    fired = {k: v for k, v in rep.watchdog.items() if v}
+    if fired:
+        print("       watchdog: " + ", ".join(f"{k} {v}" for k, v in sorted(fired.items())))
+    for e in rep.expectations:
+        print(f"       EXPECTATION {e}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        files = _files(args.scenarios)
+        scenarios: list[tuple[Path, Scenario]] = [(f, load_scenario(f)) for f in files]
+    except ConfigError as err:
+        print(f"imrl-safety-check: {err}", file=sys.stderr)
+        return 2
+    reports: list[dict[str, Any]] = []
+    failed = 0
+    t_all = time.perf_counter()
+    for i, (path, sc) in enumerate(scenarios, 1):
+        print(f"({i}/{len(scenarios)}) {path}", flush=True)
+        t0 = time.perf_counter()
+        try:
+            rep = run_scenario(sc, str(path))
+        except (ConfigError, SceneError) as err:
+            print(f"imrl-safety-check: {path}: {err}", file=sys.stderr)
+            return 2
+        wall = time.perf_counter() - t0
+        print_report(rep, wall)
+        failed += not rep.ok
+        reports.append({**rep.as_dict(), "wall_s": round(wall, 2)})
+        if args.json:  # written after every scenario: a crash later loses nothing already run
+            _write_json(args.json, reports, failed)
+    total = time.perf_counter() - t_all
+    print(f"{len(scenarios) - failed}/{len(scenarios)} scenarios held every invariant ({total:.0f} s)")
+    return 1 if failed else 0
+
+
+def _write_json(path: Path, reports: list[dict[str, Any]], failed: int) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps({"scenarios": reports, "failed": failed}, indent=2, default=str))
+    tmp.replace(path)

@@ -1,0 +1,178 @@
+"""Time parameterization with Ruckig (the only module that calls ruckig).
+
+Two online generators share the setpoint state (q, dq, ddq) of the last committed servo tick:
+
+* ``track``: Ruckig's position interface toward a moving reference (position and velocity), one
+  step per servo tick, under the joint velocity, acceleration and jerk limits. Past the end
+  of a trajectory Ruckig integrates the target velocity, so a reference moving at constant
+  speed is followed exactly once it has been caught.
+* ``brake``: Ruckig's velocity interface to zero velocity and acceleration (a jerk-limited stop).
+
+``braking_trajectory`` computes the whole stop from any state, for certification: a state is
+only committed if the stop from it is safe, so the robot always has a certified way to rest.
+
+Community-edition caveats (DESIGN.md): position limits are NOT enforced by Ruckig (the
+certification checks them along the stop), and intermediate waypoints are never used (they call
+a cloud service). ``Trajectory.position_extrema`` of a velocity-interface stop is wrong in 0.19.4
+(it reported 0 as the minimum of a stop from 0.1 rad to 0.12 rad), so it is not used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import ruckig
+from numpy.typing import NDArray
+
+from safety.limits import JointLimits
+
+FloatArray = NDArray[np.float64]
+
+_OK = (ruckig.Result.Working, ruckig.Result.Finished)
+
+
+class TimingError(RuntimeError):
+    """Ruckig refused its input (for example a state already beyond a limit)."""
+
+
+@dataclass(frozen=True)
+class State:
+    """A setpoint: position (6,) [rad], velocity (6,) [rad/s], acceleration (6,) [rad/s^2]."""
+
+    q: FloatArray
+    dq: FloatArray
+    ddq: FloatArray
+
+    @staticmethod
+    def rest(q: FloatArray) -> State:
+        return State(np.array(q, dtype=np.float64), np.zeros(6), np.zeros(6))
+
+    def at_rest(self, tol_rad_s: float = 1e-6) -> bool:
+        return bool(np.all(np.abs(self.dq) <= tol_rad_s))
+
+
+class BrakingTrajectory:
+    """The jerk-limited stop from a state: ``duration_s``, ``positions(t)`` and position extrema."""
+
+    def __init__(self, traj: ruckig.Trajectory) -> None:
+        self._traj = traj
+        self.duration_s = float(traj.duration)
+
+    def positions(self, times_s: FloatArray) -> FloatArray:
+        """Positions (N, 6) [rad] at times (N,) [s] from the start of the stop."""
+        return np.array([self._traj.at_time(float(t))[0] for t in times_s], dtype=np.float64)
+
+    def end(self) -> FloatArray:
+        """Where the robot comes to rest (6,) [rad]."""
+        return np.array(self._traj.at_time(self.duration_s)[0], dtype=np.float64)
+
+    def position(self, t_s: float) -> FloatArray:
+        """Position (6,) [rad] at time t [s] from the start of the stop."""
+        return np.array(self._traj.at_time(t_s)[0], dtype=np.float64)
+
+    def position_velocity(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        """Position (6,) [rad] and velocity (6,) [rad/s] at time t [s] from the start of the stop."""
+        p, v, _ = self._traj.at_time(t_s)
+        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
+
+
+class TimeParameterizer:
+    """Ruckig at the servo period ``dt_s``; ``state`` is the last committed setpoint.
+
+    Each step computes the whole time-optimal trajectory from the committed state (Ruckig's
+    offline ``calculate``, ~1-5 us) and samples it one period ahead. Nothing is cached between
+    ticks, so a candidate that is not committed leaves no trace, and the stop computed for
+    certification is exactly the stop ``brake`` follows.
+    """
+
+    def __init__(self, limits: JointLimits, dt_s: float) -> None:
+        self.limits = limits
+        self.dt_s = dt_s
+        self._otg = ruckig.Ruckig(6)
+        self._in_track = self._input(ruckig.ControlInterface.Position)
+        self._in_brake = self._input(ruckig.ControlInterface.Velocity)
+        self._traj = ruckig.Trajectory(6)
+        self.state = State.rest(np.zeros(6))
+
+    def _input(self, interface: ruckig.ControlInterface) -> ruckig.InputParameter:
+        inp = ruckig.InputParameter(6)
+        inp.control_interface = interface
+        inp.max_velocity = self.limits.velocity_max.tolist()
+        inp.max_acceleration = self.limits.acceleration_max.tolist()
+        inp.max_jerk = self.limits.jerk_max.tolist()
+        inp.target_velocity = [0.0] * 6
+        inp.target_acceleration = [0.0] * 6
+        return inp
+
+    def reset(self, q: FloatArray) -> None:
+        """At rest at q (6,) [rad]."""
+        self.state = State.rest(q)
+
+    @staticmethod
+    def _current(inp: ruckig.InputParameter, s: State) -> None:
+        inp.current_position = s.q.tolist()
+        inp.current_velocity = s.dq.tolist()
+        inp.current_acceleration = s.ddq.tolist()
+
+    def _solve(self, inp: ruckig.InputParameter, traj: ruckig.Trajectory, what: str, sync: bool) -> None:
+        """With ``sync`` all joints arrive together (straight in joint space where they can);
+        where Ruckig's synchronization fails numerically (it raises "error in step 2 ... for t
+        sync" on some states), and without ``sync``, each joint on its own."""
+        inp.synchronization = ruckig.Synchronization.Time if sync else ruckig.Synchronization.No
+        try:
+            res = self._otg.calculate(inp, traj)
+        except ruckig.RuckigError:
+            inp.synchronization = ruckig.Synchronization.No
+            try:
+                res = self._otg.calculate(inp, traj)
+            except ruckig.RuckigError as err:
+                raise TimingError(f"Ruckig {what} calculation failed: {str(err).strip().splitlines()[0]}") from None
+        if res not in _OK:
+            raise TimingError(f"Ruckig {what} calculation failed: {res}")
+
+    def _next(self, inp: ruckig.InputParameter, what: str, sync: bool) -> State:
+        self._solve(inp, self._traj, what, sync)
+        p, v, a = self._traj.at_time(self.dt_s)
+        return State(np.array(p), np.array(v), np.array(a))
+
+    def track(self, goal_q: FloatArray, goal_dq: FloatArray) -> State:
+        """The next setpoint (not committed) toward a reference at ``goal_q`` (6,) [rad] moving at
+        ``goal_dq`` (6,) [rad/s].
+
+        The reference's velocity is capped, per joint, at what the setpoint can surely reach by
+        accelerating straight toward it (v^2 <= v0^2 + a |error|, half the acceleration to leave
+        room for the jerk limit): asked to arrive at a far
+        reference already at its speed, a time-optimal trajectory would first back away to run
+        up (a policy that jumps makes the first-order hold's speed arbitrary).
+        """
+        inp = self._in_track
+        s = self.state
+        self._current(inp, s)
+        inp.target_position = goal_q.tolist()
+        err = goal_q - s.q
+        toward = np.sign(goal_dq) * np.sign(err) >= 0.0
+        reach = np.sqrt(s.dq * s.dq + self.limits.acceleration_max * np.abs(err))
+        v = np.where(toward, np.sign(goal_dq) * np.minimum(np.abs(goal_dq), reach), goal_dq)
+        vmax = self.limits.velocity_max
+        inp.target_velocity = np.clip(v, -vmax, vmax).tolist()
+        # no synchronization: to arrive together at a MOVING reference, a joint with time to
+        # spare would first back away (a time-synchronized profile to a non-zero target velocity)
+        return self._next(inp, "track", sync=False)
+
+    def brake(self) -> State:
+        """The next setpoint (not committed) of the jerk-limited stop from the current state."""
+        if self.state.at_rest(0.0) and not np.any(self.state.ddq):
+            return State.rest(self.state.q)
+        self._current(self._in_brake, self.state)
+        return self._next(self._in_brake, "brake", sync=True)
+
+    def commit(self, s: State) -> None:
+        self.state = s
+
+    def braking_trajectory(self, s: State) -> BrakingTrajectory:
+        """The whole stop from state ``s`` (the same computation ``brake`` samples)."""
+        self._current(self._in_brake, s)
+        traj = ruckig.Trajectory(6)
+        self._solve(self._in_brake, traj, "braking", sync=True)
+        return BrakingTrajectory(traj)

@@ -1,0 +1,78 @@
+"""Graded watchdogs: policy silence, backend faults and protective stops, repeated missed deadlines.
+
+Each check returns what to do and counts what it saw (the counters go to telemetry):
+
+* the policy has sent no valid target for ``hold_after_s``: decelerate and hold (the robot
+  keeps servoing its stop, nothing is faulted; a new valid target resumes);
+* for ``stop_after_s``: stop, FAULTED;
+* a backend error or a protective stop: stop, FAULTED;
+* ``late_tick_fault_count`` late servo ticks in a row: FAULTED.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Action(enum.Enum):
+    OK = "ok"
+    HOLD = "hold"
+    STOP = "stop"
+
+
+@dataclass
+class Watchdog:
+    hold_after_s: float
+    stop_after_s: float
+    late_tick_fault_count: int
+    counters: dict[str, int] = field(default_factory=dict)
+    _last_target_t: float = 0.0
+    _holding: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.hold_after_s < self.stop_after_s:
+            raise ValueError(f"need 0 < hold_after_s < stop_after_s, got {self.hold_after_s} and {self.stop_after_s}")
+        if self.late_tick_fault_count < 1:
+            raise ValueError(f"late_tick_fault_count must be >= 1, got {self.late_tick_fault_count}")
+        for k in ("silence_holds", "silence_stops", "backend_faults", "protective_stops", "late_tick_faults"):
+            self.counters.setdefault(k, 0)
+
+    def reset(self, now: float) -> None:
+        """A fresh start: the policy gets the full grace time from ``now``."""
+        self._last_target_t = now
+        self._holding = False
+
+    def target_received(self, now: float) -> None:
+        self._last_target_t = now
+        self._holding = False
+
+    def silence(self, now: float) -> tuple[Action, str]:
+        """What to do about how long the policy has been silent at ``now``."""
+        quiet = now - self._last_target_t
+        if quiet > self.stop_after_s:
+            self.counters["silence_stops"] += 1
+            return Action.STOP, f"policy silent for {quiet:.3f} s (stop after {self.stop_after_s} s)"
+        if quiet > self.hold_after_s:
+            if not self._holding:
+                self._holding = True
+                self.counters["silence_holds"] += 1
+            return Action.HOLD, f"policy silent for {quiet:.3f} s (hold after {self.hold_after_s} s)"
+        return Action.OK, ""
+
+    def backend(self, protective_stop: bool, error: str | None) -> str | None:
+        """The fault reason when the backend reports an error or a protective stop, else None."""
+        if error is not None:
+            self.counters["backend_faults"] += 1
+            return f"backend error: {error}"
+        if protective_stop:
+            self.counters["protective_stops"] += 1
+            return "protective stop"
+        return None
+
+    def deadlines(self, consecutive_late: int) -> str | None:
+        """The fault reason once ``late_tick_fault_count`` ticks in a row were late, else None."""
+        if consecutive_late >= self.late_tick_fault_count:
+            self.counters["late_tick_faults"] += 1
+            return f"{consecutive_late} late servo ticks in a row (a deadline missed by over half a period)"
+        return None

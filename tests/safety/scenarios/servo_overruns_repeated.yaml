@@ -1,0 +1,91 @@
+# 80 servo ticks in a row overrun by 5 ms (2.5 periods): late ticks in a row fault the run.
+name: servo_overruns_repeated
+bowl: white_circular
+initial_q: [0.744, -1.209, 1.689, 1.541, 0.904, -0.664]
+duration_s: 2.0
+targets:
+  - {t: 0.0, q: [0.744, -1.209, 1.689, 1.541, 0.904, -0.664]}
+  - {t: 0.2, q: [0.944, -1.209, 1.689, 1.541, 0.904, -0.664]}
+faults:
+  - {t: 0.5, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.502, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.504, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.506, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.508, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.51, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.512, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.514, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.516, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.518, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.52, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.522, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.524, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.526, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.528, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.53, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.532, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.534, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.536, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.538, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.54, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.542, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.544, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.546, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.548, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.55, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.552, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.554, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.556, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.558, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.56, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.562, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.564, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.566, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.568, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.57, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.572, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.574, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.576, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.578, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.58, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.582, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.584, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.586, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.588, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.59, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.592, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.594, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.596, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.598, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.6, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.602, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.604, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.606, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.608, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.61, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.612, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.614, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.616, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.618, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.62, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.622, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.624, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.626, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.628, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.63, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.632, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.634, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.636, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.638, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.64, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.642, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.644, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.646, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.648, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.65, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.652, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.654, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.656, kind: servo_overrun, duration_s: 0.005}
+  - {t: 0.658, kind: servo_overrun, duration_s: 0.005}
+expect:
+  final_state: FAULTED

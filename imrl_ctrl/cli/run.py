@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run
+from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run, load_safety
 from imrl_ctrl.executor import Policy
 from imrl_ctrl.report import scoop_table, write_contact_sheet
 from imrl_ctrl.sim.expert import ScriptedExpert
@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scoops", type=int, help="sequential scoops from the same bowl (no refill)")
     p.add_argument("--seed", type=int, help="seed of the scene and the policy")
     p.add_argument("--realtime", action="store_true", default=None, help="pace to the wall clock")
+    p.add_argument(
+        "--safety",
+        help="safety layer: a name in configs/safety/, a YAML path, or 'off' (validation and tracking only)",
+    )
     p.add_argument("--out", type=Path, help="output folder (default runs/run-<time>)")
     p.add_argument("--no-images", action="store_true", help="skip the contact sheet (no rendering)")
     return p
@@ -53,6 +57,7 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
         ("seed", "seed"),
         ("realtime", "realtime"),
         ("backend", "backend"),
+        ("safety", "safety"),
     ):
         v = getattr(args, name)
         if v is not None:
@@ -79,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = resolve_config(args)
         bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
+        if cfg.safety != "off":
+            load_safety(cfg.safety)  # a bad safety config is a usage error, before anything runs
         policy, policy_desc = make_policy(cfg)
     except (ConfigError, UsageError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)

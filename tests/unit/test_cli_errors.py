@@ -89,3 +89,15 @@ def test_fill_too_low_for_any_particle_is_a_usage_error(tmp_path, capsys) -> Non
     assert rc == 2
     err = capsys.readouterr().err
     assert "too low" in err and "raise the fill" in err
+
+
+def test_unknown_safety_config_lists_valid_ones(capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(["--safety", "nope", "--no-images"], capsys)
+    assert "nope" in err and "default" in err
+
+
+def test_bad_safety_file_names_the_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "s.yaml"
+    bad.write_text("watchdog:\n  hold_after_s: 2.0\n  stop_after_s: 1.0\n")
+    err = _fails(["--safety", str(bad), "--no-images"], capsys)
+    assert "stop_after_s" in err

@@ -99,6 +99,7 @@ def run_scoops(
     *,
     frames: bool = True,
     on_scoop: Callable[[ScoopResult, float], None] | None = None,
+    on_pipeline: Callable[[Any], None] | None = None,
 ) -> RunResult:
     """Run ``cfg.scoops`` sequential scoops and score each. ``frames`` renders a contact sheet
     (skipped in realtime mode, where rendering in the servo thread would make ticks late)."""
@@ -119,6 +120,8 @@ def run_scoops(
         1.0 / ex_cfg.servo_hz,
         1.0 / ex_cfg.policy_hz,
     )
+    if on_pipeline is not None:  # for benchmarks that read the pipeline's models after the run
+        on_pipeline(pipeline)
     ex = Executor(backend, policy, observer, pipeline, clock, ex_cfg, telemetry, realtime=cfg.realtime)
     results: list[ScoopResult] = []
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []

@@ -50,6 +50,7 @@ all fixed in their bodies). :meth:`CollisionModel.sweep_bound_m` sums it over th
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -294,6 +295,18 @@ class CollisionModel:
         self._dreq = fcl.DistanceRequest()
 
         self.lipschitz_m_per_rad = self._lipschitz(bound[-1])
+        # for the configuration-dependent bound: the six joints, which geoms each moves, each geom's radius
+        self._joint_ids = np.array([int(np.flatnonzero(model.jnt_qposadr == i)[0]) for i in range(6)])
+        moved = np.zeros((6, n_geom), dtype=bool)
+        for col, g in enumerate(gid):
+            body = int(model.geom_bodyid[g])
+            while body > 0:
+                first = int(model.body_jntadr[body])
+                for jj in range(first, first + int(model.body_jntnum[body])):
+                    moved[int(np.flatnonzero(self._joint_ids == jj)[0]), col] = True
+                body = int(model.body_parentid[body])
+        self._moved = moved
+        self._radius0 = np.array([self._bounding_radius(j, 0.0) for j in range(n_geom)])
         self.lipschitz_m_per_rad.setflags(write=False)
         self._comp = self._components()
         self._n_comp = int(self._comp.max()) + 1
@@ -531,9 +544,48 @@ class CollisionModel:
             closest=closest,
         )
 
+    def local_lipschitz_m_per_rad(self, q: object, reach_rad: FloatArray) -> FloatArray:
+        """(6,) bound [m/rad] per joint on the speed of any robot point, valid for every
+        configuration within ``reach_rad`` (6,) per joint of q (6,): each joint's largest
+        distance from its axis to a geom it moves (at q, plus the geom's radius), grown by how
+        far the joints beyond it can move those geoms within the box. Tighter than
+        ``lipschitz_m_per_rad`` (which holds everywhere) by about 2-3x. Runs forward kinematics."""
+        pos, _ = self._pose(q)
+        d = self.kin.data
+        rel = pos[None, :, :] - d.xanchor[self._joint_ids][:, None, :]  # (6, G, 3)
+        along = np.einsum("igk,ik->ig", rel, d.xaxis[self._joint_ids])
+        perp = np.sqrt(np.maximum(np.einsum("igk,igk->ig", rel, rel) - along * along, 0.0)) + self._radius0
+        r = np.max(np.where(self._moved, perp, 0.0), axis=1)
+        distal = self.lipschitz_m_per_rad * np.asarray(reach_rad)
+        growth = np.concatenate([np.cumsum(distal[::-1])[::-1][1:], [0.0]])  # sum over the joints beyond
+        return np.asarray(np.minimum(r + growth, self.lipschitz_m_per_rad))
+
     def sweep_bound_m(self, q_a: object, q_b: object) -> float:
         """Upper bound [m] on how far any point of any robot shape moves along the straight joint path q_a -> q_b."""
         a, b = np.asarray(q_a, dtype=np.float64), np.asarray(q_b, dtype=np.float64)
         if a.shape != (6,) or b.shape != (6,):
             raise ValueError(f"q_a and q_b must be 6 joint angles [rad] each, got shapes {a.shape} and {b.shape}")
         return float(self.lipschitz_m_per_rad @ np.abs(b - a))
+
+
+def bare_query_seconds(model: CollisionModel, q: object, n: int = 2000) -> dict[str, FloatArray]:
+    """Wall time [s] of n bare fcl calls between the spoon handle at configuration q (6,) and the
+    bowl mesh: ``collide`` (with the margin-inflated shape) and exact ``distance``; plus one
+    forward kinematics of the robot. The libraries' own cost, for benchmarks."""
+    pos, mat = model._pose(q)
+    j = model.names.index("spoon_handle") if "spoon_handle" in model.names else 0
+    obj, exact = model._outer[0][j], model._exact[j]
+    model._place(obj, pos[j], mat[j])
+    model._place(exact, pos[j], mat[j])
+    out = {"fcl_collide": np.empty(n), "fcl_distance": np.empty(n), "mj_kinematics": np.empty(n)}
+    qa = np.asarray(q, dtype=np.float64)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fcl.collide(obj, model._bowl, model._creq)
+        t1 = time.perf_counter()
+        fcl.distance(exact, model._bowl, model._dreq)
+        t2 = time.perf_counter()
+        model.kin.forward(qa)
+        t3 = time.perf_counter()
+        out["fcl_collide"][i], out["fcl_distance"][i], out["mj_kinematics"][i] = t1 - t0, t2 - t1, t3 - t2
+    return out

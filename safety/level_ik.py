@@ -28,6 +28,7 @@ another arm branch). ``project`` never raises for a target that is 6 finite numb
 from __future__ import annotations
 
 import copy
+import time
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -312,3 +313,18 @@ def _axis_angle(k: FloatArray, angle: float) -> FloatArray:
 
 
 __all__ = ["SOLVER_OPTIONS", "LevelSpoonIK", "Projection"]
+
+
+def bare_solve_seconds(ik: LevelSpoonIK, q: object, n: int = 300) -> FloatArray:
+    """Wall time [s] of n bare ``mink.solve_ik`` calls (this IK's tasks, limits and solver, one QP
+    each, no iteration) from configuration q (6,): the library's own cost, for benchmarks."""
+    cfg = ik._configuration
+    cfg.update(_as_q(q, "q"))
+    ik._posture_task.set_target(cfg.q)
+    ik._frame_task.set_target_from_configuration(cfg)
+    out = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        mink.solve_ik(cfg, ik._tasks, 1.0, ik.solver, limits=ik._limits, **ik._solver_options)
+        out[i] = time.perf_counter() - t0
+    return out

@@ -153,7 +153,7 @@ class CartesianLimits:
     def workspace_excess_m(self, p: FloatArray) -> float:
         """Signed distance [m] of the point p (3,) past the nearest face of the workspace box
         (per axis): positive outside, negative inside (minus the distance to the nearest face)."""
-        return float(np.max(np.concatenate([self.workspace_min_m - p, p - self.workspace_max_m])))
+        return float(max(np.max(self.workspace_min_m - p), np.max(p - self.workspace_max_m)))
 
     def over_bowl(self, p: FloatArray) -> bool:
         """The point p (3,) is within the bowl's footprint (horizontal distance to its centre)."""

@@ -47,6 +47,9 @@ POSITION_TOL_RAD = 1e-9
 TILT_TOL_RAD = 1e-6
 #: the first-order hold asks at most this fraction of a joint's velocity limit
 HOLD_SPEED_FRACTION = 0.5
+#: certified joint-space boxes kept for reuse, and the slack [rad] added to each box checked
+BOX_CACHE = 48
+BOX_SLACK_RAD = 1e-3
 STAGES = ("validate", "level_ik", "timing", "certify", "watchdog", "last_line")
 
 
@@ -254,6 +257,11 @@ class SafetyPipeline(_HoldReference):
         self.mode = Mode.HOLD
         self.loaded = False
         self.brake_reason = ""
+        self._box_lo = np.zeros((BOX_CACHE, 6))
+        self._box_hi = np.zeros((BOX_CACHE, 6))
+        self._n_boxes = 0
+        self._next_box = 0
+        self._big_boxes_pass = True
 
     @property
     def mode_code(self) -> int:
@@ -278,6 +286,7 @@ class SafetyPipeline(_HoldReference):
         self.timing.reset(q)
         self._reset_hold(q, now)
         self.watchdog.reset(now)
+        self._forget_boxes()
         self.mode = Mode.HOLD
         tip, _ = self._tip_and_tilt(np.asarray(q, dtype=np.float64))
         self.loaded = self._dips(tip)
@@ -347,17 +356,58 @@ class SafetyPipeline(_HoldReference):
                 return f"a loaded spoon would tilt up to {np.rad2deg(tilt):.1f} deg in the carry zone"
         return ""
 
+    def _certify_box(self, center: FloatArray, reach: FloatArray, loaded: bool) -> tuple[str, int]:
+        """Is every configuration within ``reach`` (6,) per joint of ``center`` safe? ('' or the
+        reason, and the number of checks run: 0 when a box certified earlier contains it).
+
+        A check certifies a box: its margins are grown by how far any point of the robot can
+        move within the box (the Lipschitz bound), so the whole box is safe, for as long as the
+        scene is static. Boxes are kept (``BOX_CACHE`` of them) and a new box inside one of them
+        needs no check. Each check certifies a box twice the size asked for (if that passes), so
+        the stops of the next ticks, which overlap this one, fall inside it.
+        """
+        lo, hi = center - reach, center + reach
+        n = self._n_boxes
+        if n and np.any(np.all(self._box_lo[:n] <= lo, axis=1) & np.all(self._box_hi[:n] >= hi, axis=1)):
+            return "", 0
+        col = self.collision
+        big = 2.0 * reach + BOX_SLACK_RAD
+        lip = col.local_lipschitz_m_per_rad(center, big)  # holds in the big box, so in the small one too
+        checks = 0
+        if self._big_boxes_pass and float(lip @ big) <= col.max_extra_margin_m:
+            checks += 1
+            if not self._certify_config(center, float(lip @ big), big, loaded):
+                self._remember(center - big, center + big)
+                return "", checks
+            self._big_boxes_pass = False  # near an obstacle: check the box asked for until one passes again
+        else:
+            self._big_boxes_pass = True
+        reason = self._certify_config(center, float(lip @ reach), reach, loaded)
+        if not reason:
+            self._remember(lo, hi)
+        return reason, checks + 1
+
+    def _remember(self, lo: FloatArray, hi: FloatArray) -> None:
+        k = self._next_box
+        self._box_lo[k], self._box_hi[k] = lo, hi
+        self._next_box = (k + 1) % BOX_CACHE
+        self._n_boxes = min(self._n_boxes + 1, BOX_CACHE)
+
+    def _forget_boxes(self) -> None:
+        """The carry rule changed (a box certified for an empty spoon ignored the tilt bound)."""
+        self._n_boxes = 0
+        self._next_box = 0
+
     def _certify_state(self, s: State, prev: State | None = None) -> str:
         """'' when the state, the whole stop from it and (given ``prev``) the tick of motion from
         ``prev`` to it are safe; else the first reason.
 
-        Coverage: a time interval of the stop is certified by one check at its midpoint, with
-        the clearances, the workspace and the tilt bound tightened by how far the robot can move
-        in half the interval (per joint |v| h + a_max h^2 / 2 from the midpoint's velocity, times
-        the collision model's Lipschitz bound).
-        An interval that fails is bisected until it is shorter than ``sample_spacing_m`` of
-        motion; a check that still fails there is a violation. Far from everything one check
-        covers a long stop; near the bowl the stop is certified in pieces of a few mm.
+        Coverage: a time interval of the stop is certified by one box around its midpoint: per
+        joint, as far as the joint can move in half the interval (|v| h + |a| h^2 / 2 + j h^3 / 6
+        from the midpoint's velocity and acceleration, j the jerk limit); see ``_certify_box``. An interval whose box fails is bisected until
+        its motion spans less than ``sample_spacing_m``; a box that still fails there is a
+        violation. Far from everything one box covers a long stop; near the bowl the stop is
+        certified in pieces of a few mm, most of them already certified by earlier ticks.
         """
         if np.any(np.abs(s.dq) > self.limits.velocity_max * (1 + LIMIT_REL_TOL)):
             return "velocity over its limit"
@@ -367,9 +417,8 @@ class SafetyPipeline(_HoldReference):
         lip = self.collision.lipschitz_m_per_rad
         checks = 0
         if prev is not None:  # the tick of motion that leads to s (each joint moves monotonically in it)
-            dq = np.abs(s.q - prev.q)
-            reason = self._certify_config(0.5 * (s.q + prev.q), 0.5 * float(lip @ dq), 0.5 * dq, loaded)
-            checks += 1
+            reason, n = self._certify_box(0.5 * (s.q + prev.q), 0.5 * np.abs(s.q - prev.q), loaded)
+            checks += n
             if reason:
                 self.times.samples = checks
                 return reason
@@ -378,23 +427,25 @@ class SafetyPipeline(_HoldReference):
         except TimingError as err:
             return str(err)
         T = traj.duration_s
-        amax = self.limits.acceleration_max
+        jmax = self.limits.jerk_max
         max_extra = self.collision.max_extra_margin_m
         stack = [(0.0, T)]
         reason = ""
         while stack:
             a, b = stack.pop()
             half = 0.5 * (b - a)
-            q_mid, v_mid = traj.position_velocity(a + half)
-            # within half a piece of its midpoint a joint moves at most |v| h + a_max h^2 / 2
-            reach = np.abs(v_mid) * half + 0.5 * amax * half * half
+            mid = traj.state(a + half)
+            # within h of the midpoint a joint's acceleration changes by at most j h (the jerk
+            # limit), so it moves at most |v| h + |a| h^2 / 2 + j h^3 / 6
+            reach = (np.abs(mid.dq) + (0.5 * np.abs(mid.ddq) + jmax * half / 6.0) * half) * half
+            q_mid = mid.q
             extra_m = float(lip @ reach)
             if extra_m <= max_extra:
-                checks += 1
                 if checks > self.max_samples:
                     reason = f"the stop needs more than {self.max_samples} checks to certify"
                     break
-                reason = self._certify_config(q_mid, extra_m, reach, loaded)
+                reason, n = self._certify_box(q_mid, reach, loaded)
+                checks += n
                 if not reason:
                     continue
                 if 2.0 * extra_m <= self.sample_spacing_m:
@@ -457,6 +508,7 @@ class SafetyPipeline(_HoldReference):
         tip, _ = self._tip_and_tilt(s.q)
         if not self.loaded and self._dips(tip):
             self.loaded = True
+            self._forget_boxes()
         v = last_line(s.q, s.dq, s.ddq, self.limits)
         if not v.ok:
             self.interventions["last_line"] += 1

@@ -5,7 +5,8 @@ Two online generators share the setpoint state (q, dq, ddq) of the last committe
 * ``track``: Ruckig's position interface toward a moving reference (position and velocity), one
   step per servo tick, under the joint velocity, acceleration and jerk limits. Past the end
   of a trajectory Ruckig integrates the target velocity, so a reference moving at constant
-  speed is followed exactly once it has been caught.
+  speed is followed at its speed once caught (each tick's time-optimal plan arrives a little
+  early: the setpoint leads by ~1e-7 rad per tick until the reference turns).
 * ``brake``: Ruckig's velocity interface to zero velocity and acceleration (a jerk-limited stop).
 
 ``braking_trajectory`` computes the whole stop from any state, for certification: a state is
@@ -19,6 +20,7 @@ a cloud service). ``Trajectory.position_extrema`` of a velocity-interface stop i
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,10 +32,18 @@ from safety.limits import JointLimits
 FloatArray = NDArray[np.float64]
 
 _OK = (ruckig.Result.Working, ruckig.Result.Finished)
+#: a setpoint this close to a static goal, this slow (and as little accelerating), has arrived
+SNAP_RAD = 1e-12
 
 
 class TimingError(RuntimeError):
-    """Ruckig refused its input (for example a state already beyond a limit)."""
+    """Ruckig failed on its input, or the input was not finite. (A state beyond a velocity or
+    acceleration limit is accepted: Ruckig brings it back within the limits.)"""
+
+
+def _finite(s: State, what: str) -> None:
+    if not (np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.dq)) and np.all(np.isfinite(s.ddq))):
+        raise TimingError(f"{what}: the state is not finite")
 
 
 @dataclass(frozen=True)
@@ -49,7 +59,8 @@ class State:
         return State(np.array(q, dtype=np.float64), np.zeros(6), np.zeros(6))
 
     def at_rest(self, tol_rad_s: float = 1e-6) -> bool:
-        return bool(np.all(np.abs(self.dq) <= tol_rad_s))
+        """Velocity (and acceleration, in rad/s^2) within ``tol_rad_s`` of zero on every joint."""
+        return bool(np.all(np.abs(self.dq) <= tol_rad_s) and np.all(np.abs(self.ddq) <= tol_rad_s))
 
 
 class BrakingTrajectory:
@@ -71,10 +82,10 @@ class BrakingTrajectory:
         """Position (6,) [rad] at time t [s] from the start of the stop."""
         return np.array(self._traj.at_time(t_s)[0], dtype=np.float64)
 
-    def position_velocity(self, t_s: float) -> tuple[FloatArray, FloatArray]:
-        """Position (6,) [rad] and velocity (6,) [rad/s] at time t [s] from the start of the stop."""
-        p, v, _ = self._traj.at_time(t_s)
-        return np.array(p, dtype=np.float64), np.array(v, dtype=np.float64)
+    def state(self, t_s: float) -> State:
+        """Position, velocity and acceleration (6,) each at time t [s] from the start of the stop."""
+        p, v, a = self._traj.at_time(t_s)
+        return State(np.array(p, dtype=np.float64), np.array(v, dtype=np.float64), np.array(a, dtype=np.float64))
 
 
 class TimeParameterizer:
@@ -141,27 +152,39 @@ class TimeParameterizer:
         ``goal_dq`` (6,) [rad/s].
 
         The reference's velocity is capped, per joint, at what the setpoint can surely reach by
-        accelerating straight toward it (v^2 <= v0^2 + a |error|, half the acceleration to leave
-        room for the jerk limit): asked to arrive at a far
+        accelerating straight toward it over the error d: with the acceleration limit
+        (v^2 <= v0^2 + a d, half of it) and with the jerk limit from zero acceleration
+        (x = j t^3 / 6, so v - v0 <= (j / 2) (6 d / j)^(2/3), halved): asked to arrive at a far
         reference already at its speed, a time-optimal trajectory would first back away to run
         up (a policy that jumps makes the first-order hold's speed arbitrary).
         """
         inp = self._in_track
         s = self.state
+        _finite(s, "track")
+        if not (np.all(np.isfinite(goal_q)) and np.all(np.isfinite(goal_dq))):
+            raise TimingError("track: the reference is not finite")
         self._current(inp, s)
         inp.target_position = goal_q.tolist()
         err = goal_q - s.q
         toward = np.sign(goal_dq) * np.sign(err) >= 0.0
-        reach = np.sqrt(s.dq * s.dq + self.limits.acceleration_max * np.abs(err))
+        d = np.abs(err)
+        lim = self.limits
+        by_acc = np.sqrt(s.dq * s.dq + lim.acceleration_max * d)
+        by_jerk = np.abs(s.dq) + 0.25 * lim.jerk_max * np.cbrt(6.0 * d / lim.jerk_max) ** 2
+        reach = np.minimum(by_acc, by_jerk)
         v = np.where(toward, np.sign(goal_dq) * np.minimum(np.abs(goal_dq), reach), goal_dq)
         vmax = self.limits.velocity_max
         inp.target_velocity = np.clip(v, -vmax, vmax).tolist()
         # no synchronization: to arrive together at a MOVING reference, a joint with time to
         # spare would first back away (a time-synchronized profile to a non-zero target velocity)
-        return self._next(inp, "track", sync=False)
+        nxt = self._next(inp, "track", sync=False)
+        if not np.any(goal_dq) and np.all(np.abs(nxt.q - goal_q) <= SNAP_RAD) and nxt.at_rest(SNAP_RAD):
+            return State.rest(goal_q)  # arrived: exactly at rest (not at a denormal speed)
+        return nxt
 
     def brake(self) -> State:
         """The next setpoint (not committed) of the jerk-limited stop from the current state."""
+        _finite(self.state, "brake")
         if self.state.at_rest(0.0) and not np.any(self.state.ddq):
             return State.rest(self.state.q)
         self._current(self._in_brake, self.state)
@@ -172,7 +195,30 @@ class TimeParameterizer:
 
     def braking_trajectory(self, s: State) -> BrakingTrajectory:
         """The whole stop from state ``s`` (the same computation ``brake`` samples)."""
+        _finite(s, "braking")
         self._current(self._in_brake, s)
         traj = ruckig.Trajectory(6)
         self._solve(self._in_brake, traj, "braking", sync=True)
         return BrakingTrajectory(traj)
+
+
+def bare_calculate_seconds(limits: JointLimits, dt_s: float, n: int = 2000, seed: int = 0) -> FloatArray:
+    """Wall time [s] of n bare Ruckig position-interface calculations plus one sample, from
+    random states within the limits to random targets: the library's own cost, for benchmarks."""
+    rng = np.random.default_rng(seed)
+    otg, traj = ruckig.Ruckig(6), ruckig.Trajectory(6)
+    inp = ruckig.InputParameter(6)
+    inp.max_velocity = limits.velocity_max.tolist()
+    inp.max_acceleration = limits.acceleration_max.tolist()
+    inp.max_jerk = limits.jerk_max.tolist()
+    out = np.empty(n)
+    for i in range(n):
+        inp.current_position = rng.uniform(-1, 1, 6).tolist()
+        inp.current_velocity = (rng.uniform(-0.5, 0.5, 6) * limits.velocity_max).tolist()
+        inp.current_acceleration = [0.0] * 6
+        inp.target_position = rng.uniform(-1, 1, 6).tolist()
+        t0 = time.perf_counter()
+        otg.calculate(inp, traj)
+        traj.at_time(dt_s)
+        out[i] = time.perf_counter() - t0
+    return out

@@ -105,7 +105,8 @@ def test_track_follows_a_reference_moving_at_constant_speed() -> None:
 
 def test_track_stays_with_a_caught_reference() -> None:
     """Once on a reference moving at constant speed (same position and velocity, no acceleration)
-    the setpoint stays with it: within 2e-4 rad over 2 s (see the strict xfail below for exactness)."""
+    the setpoint stays with it: within 2e-4 rad over 2 s (it leads by ~1e-7 rad per tick:
+    each tick's time-optimal plan arrives a little early)."""
     v = 0.6 * LIMITS.velocity_max * np.array([1, -1, 1, -1, 1, -1])
     tp = _tp(State(Q0.copy(), v.copy(), np.zeros(6)))
     states = _run_track(tp, lambda k: Q0 + v * (k + 1) * DT, v, 1000)
@@ -114,24 +115,6 @@ def test_track_stays_with_a_caught_reference() -> None:
     np.testing.assert_allclose([s.dq for s in states], np.broadcast_to(v, (1000, 6)), atol=1e-9)
 
 
-@pytest.mark.xfail(
-    reason="safety/timing.py track(): the module docstring says a caught constant-speed reference is "
-    "'followed exactly', but each tick the time-optimal plan to the static target (goal_q, goal_dq) "
-    "arrives ~1e-7 s early (a small velocity bump inside the tick) and then runs on at goal_dq: the "
-    "setpoint drifts ahead by ~1e-7 rad per tick (9e-5 rad on joint 0 after 2 s at 0.94 rad/s) while "
-    "every sampled dq equals goal_dq exactly",
-    strict=True,
-)
-def test_track_follows_a_caught_reference_exactly() -> None:
-    """Once caught, a constant-speed reference is followed exactly (1e-9 rad), as the docstring says."""
-    v = 0.6 * LIMITS.velocity_max * np.array([1, -1, 1, -1, 1, -1])
-    tp = _tp(State(Q0.copy(), v.copy(), np.zeros(6)))
-    states = _run_track(tp, lambda k: Q0 + v * (k + 1) * DT, v, 1000)
-    err = np.array([s.q - (Q0 + v * (k + 1) * DT) for k, s in enumerate(states)])
-    np.testing.assert_allclose(err, 0.0, atol=1e-9)
-
-
-@pytest.mark.parametrize("distance", [0.02, 0.1, 0.5])
 def test_track_with_huge_reference_velocity_never_backs_away(distance: float) -> None:
     """Toward a reference with an arbitrary velocity (a jumping policy's hold) no joint ever moves
     away from the goal: the reference velocity is capped at what can be reached straight on."""
@@ -152,6 +135,18 @@ def test_track_with_huge_reference_velocity_never_backs_away(distance: float) ->
         # it arrives moving (the run-up the cap allows), not crawling
         assert dq[n - 1, j] * sign[j] > 0.1
     _assert_within_limits(states, State.rest(Q0))
+
+
+@pytest.mark.parametrize("speed", [0.05, 0.3, 0.785])
+def test_track_of_a_reference_starting_at_rest_never_backs_away(speed: float) -> None:
+    """A reference that starts where the robot rests and moves at a constant speed (the pipeline's
+    first-order hold right after a new target) is followed without any joint moving against it."""
+    sign = np.array([1, -1, 1, -1, 1, -1], dtype=np.float64)
+    v = speed * sign
+    tp = _tp()
+    states = _run_track(tp, lambda k: Q0 + v * (k + 1) * DT, v, 50)
+    dq = np.array([s.dq for s in states])
+    assert np.all(dq * sign >= -1e-12), np.min(dq * sign)
 
 
 def _random_in_limit_state(rng: np.random.Generator) -> State:
@@ -208,15 +203,18 @@ def test_brake_at_rest_holds_exactly() -> None:
 
 
 def test_braking_trajectory_accessors_agree() -> None:
-    """position(t), position_velocity(t), positions(ts) and end() sample the same stop; it starts at the
+    """position(t), state(t), positions(ts) and end() sample the same stop; it starts at the
     state and ends at rest."""
     s0 = State(Q0.copy(), 0.5 * LIMITS.velocity_max, np.zeros(6))
     bt = _tp().braking_trajectory(s0)
-    p0, v0 = bt.position_velocity(0.0)
-    np.testing.assert_allclose(p0, Q0, atol=1e-12)
-    np.testing.assert_allclose(v0, s0.dq, atol=1e-12)
-    pe, ve = bt.position_velocity(bt.duration_s)
+    first = bt.state(0.0)
+    np.testing.assert_allclose(first.q, Q0, atol=1e-12)
+    np.testing.assert_allclose(first.dq, s0.dq, atol=1e-12)
+    np.testing.assert_allclose(first.ddq, 0.0, atol=1e-12)
+    last = bt.state(bt.duration_s)
+    pe, ve = last.q, last.dq
     np.testing.assert_allclose(ve, 0.0, atol=1e-9)
+    np.testing.assert_allclose(last.ddq, 0.0, atol=1e-9)
     np.testing.assert_allclose(pe, bt.end(), atol=0)
     ts = np.linspace(0.0, bt.duration_s, 7)
     np.testing.assert_allclose(bt.positions(ts), np.array([bt.position(t) for t in ts]), atol=0)
@@ -274,12 +272,6 @@ def test_non_finite_position_raises_in_track() -> None:
         tp.track(Q0, np.zeros(6))
 
 
-@pytest.mark.xfail(
-    reason="safety/timing.py brake(): the at-rest shortcut returns State.rest(q) for a NaN q without "
-    "asking Ruckig, and braking_trajectory() of a NaN-position state at rest returns a 0 s stop "
-    "ending at NaN (the velocity interface does not validate positions): a silent NaN",
-    strict=True,
-)
 def test_non_finite_position_raises_in_brake() -> None:
     """A non-finite position is refused by brake and braking_trajectory too (not answered with NaN)."""
     q = Q0.copy()

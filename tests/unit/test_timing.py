@@ -115,6 +115,7 @@ def test_track_stays_with_a_caught_reference() -> None:
     np.testing.assert_allclose([s.dq for s in states], np.broadcast_to(v, (1000, 6)), atol=1e-9)
 
 
+@pytest.mark.parametrize("distance", [0.02, 0.1, 0.5])
 def test_track_with_huge_reference_velocity_never_backs_away(distance: float) -> None:
     """Toward a reference with an arbitrary velocity (a jumping policy's hold) no joint ever moves
     away from the goal: the reference velocity is capped at what can be reached straight on."""

@@ -406,8 +406,9 @@ class SafetyPipeline(_HoldReference):
         joint, as far as the joint can move in half the interval (|v| h + |a| h^2 / 2 + j h^3 / 6
         from the midpoint's velocity and acceleration, j the jerk limit); see ``_certify_box``.
         An interval whose box fails is bisected until its motion spans less than
-        ``sample_spacing_m``; a box that still fails there is a violation. Far from everything one box covers a long stop; near the bowl the stop is
-        certified in pieces of a few mm, most of them already certified by earlier ticks.
+        ``sample_spacing_m``; a box that still fails there is a violation. Far from everything
+        one box covers a long stop; near the bowl the stop is certified in pieces of a few mm,
+        most of them already certified by earlier ticks.
         """
         if np.any(np.abs(s.dq) > self.limits.velocity_max * (1 + LIMIT_REL_TOL)):
             return "velocity over its limit"

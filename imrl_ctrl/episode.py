@@ -131,6 +131,8 @@ def run_scoops(
     with backend:
         ex.start()
         for i in range(cfg.scoops):
+            if ex.state is not State.RUNNING:  # e.g. the layer refused to start from this pose
+                break
             pos0 = world.particle_positions()
             outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
             world.contact_log.reset()

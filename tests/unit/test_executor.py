@@ -14,7 +14,7 @@ from imrl_ctrl.executor import Executor, State
 from imrl_ctrl.telemetry import Telemetry
 from imrl_ctrl.types import JOINT_NAMES, BackendInfo, JointTarget, Observation, RobotState, Setpoint, frozen_array
 from safety.limits import JointLimits
-from safety.pipeline import MinimalPipeline
+from safety.pipeline import MinimalPipeline, Verdict
 
 Q0 = np.array([0.5, -1.2, 1.7, 1.5, 0.9, -0.6])
 
@@ -153,3 +153,46 @@ def test_start_twice_is_an_error() -> None:
     ex.start()
     with pytest.raises(RuntimeError, match="IDLE"):
         ex.start()
+
+
+class _RefusingPipeline(MinimalPipeline):
+    """A pipeline that cannot certify the start pose."""
+
+    def reset(self, q: np.ndarray, now: float) -> Verdict:
+        super().reset(q, now)
+        return Verdict("certify", False, "the start configuration is not safe: test")
+
+
+def test_a_start_the_layer_refuses_faults_before_any_command() -> None:
+    clock = FakeClock()
+    backend = FakeBackend(clock)
+    tel = Telemetry()
+    pipe = _RefusingPipeline(JointLimits.ur3e(), 0.002, 0.1, 0.3)
+    ex = Executor(backend, ScriptPolicy(lambda t: Q0), FakeObserver(clock, backend), pipe, clock, ExecutorConfig(), tel)
+    ex.start()
+    assert ex.state is State.FAULTED
+    assert ex.fault is not None and "start configuration is not safe" in ex.fault
+    assert backend.sent == [] and backend.stops  # nothing commanded, the robot told to stop
+    assert any(e["kind"] == "intervention" and e["stage"] == "certify" for e in tel.events)
+    with pytest.raises(RuntimeError, match="FAULTED"):
+        ex.run_until(lambda _t: False, 1.0)
+
+
+def test_a_silent_policy_sends_no_target() -> None:
+    """act() may return None (nothing this period): the executor submits nothing and keeps holding."""
+    clock = FakeClock()
+    backend = FakeBackend(clock)
+    pipe = MinimalPipeline(JointLimits.ur3e(), 0.002, 0.1, 0.3)
+
+    class Silent(ScriptPolicy):
+        def act(self, obs: Observation) -> JointTarget | None:  # type: ignore[override]
+            self.calls += 1
+            return None
+
+    pol = Silent(lambda t: Q0)
+    ex = Executor(backend, pol, FakeObserver(clock, backend), pipe, clock, ExecutorConfig(), Telemetry())
+    ex.start()
+    res = ex.run_until(lambda _t: False, 0.5)
+    assert res.reason == "timeout" and res.last_target is None
+    assert pol.calls >= 5
+    np.testing.assert_allclose(backend.q, Q0, atol=1e-12)

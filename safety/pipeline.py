@@ -478,7 +478,7 @@ class SafetyPipeline(_HoldReference):
         if self.mode is Mode.TRACK:
             g, gv = self.goal(now)
             try:
-                cand = self.timing.track(g, gv)
+                cand = self.timing.track(g, gv, self._to)
             except TimingError as err:
                 cand = None
                 self._brake(str(err), verdicts, "timing")

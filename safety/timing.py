@@ -147,7 +147,7 @@ class TimeParameterizer:
         p, v, a = self._traj.at_time(self.dt_s)
         return State(np.array(p), np.array(v), np.array(a))
 
-    def track(self, goal_q: FloatArray, goal_dq: FloatArray) -> State:
+    def track(self, goal_q: FloatArray, goal_dq: FloatArray, final_q: FloatArray | None = None) -> State:
         """The next setpoint (not committed) toward a reference at ``goal_q`` (6,) [rad] moving at
         ``goal_dq`` (6,) [rad/s].
 
@@ -156,7 +156,9 @@ class TimeParameterizer:
         (v^2 <= v0^2 + a d, half of it) and with the jerk limit from zero acceleration
         (x = j t^3 / 6, so v - v0 <= (j / 2) (6 d / j)^(2/3), halved): asked to arrive at a far
         reference already at its speed, a time-optimal trajectory would first back away to run
-        up (a policy that jumps makes the first-order hold's speed arbitrary).
+        up (a policy that jumps makes the first-order hold's speed arbitrary). Given ``final_q``
+        (6,), where the reference will come to rest, it is also capped at the speed from which
+        the setpoint can stop there, so the robot does not overshoot a target it lags.
         """
         inp = self._in_track
         s = self.state
@@ -172,6 +174,12 @@ class TimeParameterizer:
         by_acc = np.sqrt(s.dq * s.dq + lim.acceleration_max * d)
         by_jerk = np.abs(s.dq) + 0.25 * lim.jerk_max * np.cbrt(6.0 * d / lim.jerk_max) ** 2
         reach = np.minimum(by_acc, by_jerk)
+        if final_q is not None:  # the reference comes to rest at final_q: arrive slow enough to stop there
+            rest = np.abs(final_q - goal_q)
+            stop = np.minimum(
+                np.sqrt(lim.acceleration_max * rest), 0.5 * lim.jerk_max * np.cbrt(rest / lim.jerk_max) ** 2
+            )
+            reach = np.minimum(reach, stop)
         v = np.where(toward, np.sign(goal_dq) * np.minimum(np.abs(goal_dq), reach), goal_dq)
         vmax = self.limits.velocity_max
         inp.target_velocity = np.clip(v, -vmax, vmax).tolist()

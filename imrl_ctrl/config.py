@@ -233,6 +233,7 @@ class MarginsConfig(_Strict):
 
 class LevelIKConfig(_Strict):
     solver: Literal["daqp", "osqp"] = "daqp"
+    aim_below_bound_deg: float = Field(default=4.0, ge=0.0, description="the projection aims this far below the bound")
     max_iterations: int = Field(default=8, ge=1, le=100)
     position_tolerance_m: float = Field(default=0.002, gt=0.0)
 

@@ -88,6 +88,7 @@ def build_pipeline(
         limits,
         cart.tilt_max_rad,
         solver=cfg.level_ik.solver,
+        aim_margin_rad=float(np.deg2rad(cfg.level_ik.aim_below_bound_deg)),
         max_iterations=cfg.level_ik.max_iterations,
         position_tolerance_m=cfg.level_ik.position_tolerance_m,
     )

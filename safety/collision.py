@@ -528,6 +528,12 @@ class CollisionModel:
         bowl[inside] = 0.0
         return bowl, table
 
+    def slack_m(self, q: object) -> float:
+        """Exact [m]: the smallest clearance to bowl or table minus the part's margin, over every
+        part at q (6,) (negative: a margin is violated). ~1 ms: for rare fallbacks, not every tick."""
+        bowl, table = self.geom_clearances(q)
+        return float(np.min(np.minimum(bowl, table) - self._base_margin))
+
     def clearances(self, q: object) -> Clearances:
         """Exact clearances at q (6,) [rad], for reports (~1 ms: one ``fcl.distance`` per geom)."""
         bowl, table = self.geom_clearances(q)

@@ -457,6 +457,36 @@ class SafetyPipeline(_HoldReference):
         self.times.samples = checks
         return reason
 
+    def _certify_from_exact(self, s: State, prev: State) -> str:
+        """The fallback certificate, near an obstacle: from the exact clearances at the committed
+        state ``prev``, every configuration the robot can reach in the tick to ``s`` and the
+        whole stop from ``s`` keeps the margins if the slack exceeds the distance any point can
+        travel meanwhile (per joint: the tick's step plus the stop's length, (|v| + a^2/2j) T).
+        Coarse but exact: it lets a robot resting a hair above a margin move again (the boxes
+        cannot certify any motion closer than half ``sample_spacing_m``), and it never lets it
+        cross one. '' when it holds."""
+        try:
+            traj = self.timing.braking_trajectory(s)
+        except TimingError as err:
+            return str(err)
+        lim = self.limits
+        reach = np.abs(s.q - prev.q) + (np.abs(s.dq) + s.ddq**2 / (2.0 * lim.jerk_max)) * traj.duration_s
+        col = self.collision
+        extra_m = float(col.local_lipschitz_m_per_rad(prev.q, reach) @ reach)
+        if not (np.all(prev.q - reach >= lim.position_min) and np.all(prev.q + reach <= lim.position_max)):
+            return "a joint could pass its position limit"
+        slack = col.slack_m(prev.q)  # runs forward kinematics at prev.q
+        if slack < extra_m:
+            return f"only {slack * 1e3:.2f} mm above a margin, the motion may cover {extra_m * 1e3:.2f} mm"
+        tip = self.kin.tip_position()
+        if self.cart.workspace_excess_m(tip) + extra_m > 0.0:
+            return "the spoon tip could leave the workspace"
+        loaded = self.loaded or self._dips(tip)
+        in_zone = loaded and tip[2] + extra_m > self.cart.rim_z_m + self.cart.carry_zone_height_m
+        if in_zone and self.kin.tilt_rad() + float(np.sum(reach)) > self.cart.tilt_max_rad + TILT_TOL_RAD:
+            return "a loaded spoon could tilt past the bound in the carry zone"
+        return ""
+
     # --- one servo tick --------------------------------------------------------------------------
     def _brake(self, reason: str, verdicts: list[Verdict], stage: str, magnitude: float = 0.0) -> None:
         if self.mode is Mode.TRACK:
@@ -478,7 +508,7 @@ class SafetyPipeline(_HoldReference):
         if self.mode is Mode.TRACK:
             g, gv = self.goal(now)
             try:
-                cand = self.timing.track(g, gv, self._to)
+                cand = self.timing.track(g, gv, self._to, self._to - self._from)
             except TimingError as err:
                 cand = None
                 self._brake(str(err), verdicts, "timing")
@@ -486,6 +516,8 @@ class SafetyPipeline(_HoldReference):
             self.times.timing = t1 - t0
             if cand is not None:
                 reason = self._certify_state(cand, self.timing.state)
+                if reason and not self._certify_from_exact(cand, self.timing.state):
+                    reason = ""  # the coarser certificate from exact distances holds
                 self.times.certify = time.perf_counter() - t1
                 if reason:
                     self._brake(reason, verdicts, "certify")

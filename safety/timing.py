@@ -34,6 +34,8 @@ FloatArray = NDArray[np.float64]
 _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 #: a setpoint this close to a static goal, this slow (and as little accelerating), has arrived
 SNAP_RAD = 1e-12
+#: the smallest share of its limits a joint keeps when tracking along a direction
+DIRECTION_FLOOR = 0.2
 
 
 class TimingError(RuntimeError):
@@ -147,7 +149,28 @@ class TimeParameterizer:
         p, v, a = self._traj.at_time(self.dt_s)
         return State(np.array(p), np.array(v), np.array(a))
 
-    def track(self, goal_q: FloatArray, goal_dq: FloatArray, final_q: FloatArray | None = None) -> State:
+    def _scale_limits(self, inp: ruckig.InputParameter, direction: FloatArray | None) -> None:
+        """Each joint's velocity, acceleration and jerk limits scaled by its share of the motion
+        ``direction`` (6,) (at least DIRECTION_FLOOR of them): the joints' time-optimal profiles
+        are then scaled copies of each other, so from rest, or moving along the direction, the
+        robot moves on the straight joint-space line of the reference (unsynchronized joints
+        would each arrive in their own time and bow the path, e.g. toward a bowl wall)."""
+        lim = self.limits
+        if direction is None or not np.any(direction):
+            scale = np.ones(6)
+        else:
+            scale = np.maximum(np.abs(direction) / np.max(np.abs(direction)), DIRECTION_FLOOR)
+        inp.max_velocity = (lim.velocity_max * scale).tolist()
+        inp.max_acceleration = (lim.acceleration_max * scale).tolist()
+        inp.max_jerk = (lim.jerk_max * scale).tolist()
+
+    def track(
+        self,
+        goal_q: FloatArray,
+        goal_dq: FloatArray,
+        final_q: FloatArray | None = None,
+        direction: FloatArray | None = None,
+    ) -> State:
         """The next setpoint (not committed) toward a reference at ``goal_q`` (6,) [rad] moving at
         ``goal_dq`` (6,) [rad/s].
 
@@ -185,6 +208,7 @@ class TimeParameterizer:
         inp.target_velocity = np.clip(v, -vmax, vmax).tolist()
         # no synchronization: to arrive together at a MOVING reference, a joint with time to
         # spare would first back away (a time-synchronized profile to a non-zero target velocity)
+        self._scale_limits(inp, direction)
         nxt = self._next(inp, "track", sync=False)
         if not np.any(goal_dq) and np.all(np.abs(nxt.q - goal_q) <= SNAP_RAD) and nxt.at_rest(SNAP_RAD):
             return State.rest(goal_q)  # arrived: exactly at rest (not at a denormal speed)

@@ -32,6 +32,9 @@ margins:
   arm_m: 0.02                       # arm links to bowl and table (Polymetis uses 0.05 m in free space)
 level_ik:
   solver: daqp                      # DESIGN: 10x faster than osqp and exact; osqp selectable
+  # levelled targets aim this far below the bound: the joint-space path between two targets
+  # bulges in tilt, and one that met the bound would park the robot on it
+  aim_below_bound_deg: 4.0
   max_iterations: 8
   position_tolerance_m: 0.002
 certification:

@@ -141,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
             "bowl": bowl.model_dump(mode="json"),
             "food": food.model_dump(mode="json"),
             "robot": robot.model_dump(mode="json"),
+            "safety": load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off",
         },
         "files": {
             "telemetry": "telemetry.npz",
@@ -154,6 +155,12 @@ def main(argv: list[str] | None = None) -> int:
         f"loop: {result.loop['ticks']} ticks, {result.loop['missed_deadlines']} missed deadlines, lateness p50 "
         f"{lat.get('p50', 0):.3f} / p99 {lat.get('p99', 0):.3f} / max {lat.get('max', 0):.3f} ms; "
         f"{rate:.2f} sim s per wall s"
+    )
+    iv = result.loop.get("interventions", {})
+    print(
+        f"safety ({cfg.safety}): "
+        + (", ".join(f"{k} {v}" for k, v in sorted(iv.items())) + " interventions" if iv else "no intervention")
+        + " (reasons in events.jsonl)"
     )
     print(f"wrote {out}/summary.json, telemetry.npz, events.jsonl" + (", contact_sheet.png" if sheet else ""))
     if result.fault:

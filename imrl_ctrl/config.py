@@ -227,7 +227,7 @@ class CarryConfig(_Strict):
 
 
 class MarginsConfig(_Strict):
-    spoon_m: float = Field(default=0.002, ge=0.0, le=0.02)
+    spoon_m: float = Field(default=0.001, ge=0.0, le=0.02)
     arm_m: float = Field(default=0.02, ge=0.0, le=0.1)
 
 

@@ -28,7 +28,9 @@ carry:
   # setpoints (which lag the targets) are level before they cross into it
   projection_lead_m: 0.02
 margins:
-  spoon_m: 0.002                    # spoon to bowl and table: scooping brushes the food, never the bowl
+  # spoon to bowl and table: the dish works inside the bowl, close to floor and wall like a person's
+  # spoon, but never touches it (the expert plans 6 mm; with 2 mm it lost jello scoops near the floor)
+  spoon_m: 0.001
   arm_m: 0.02                       # arm links to bowl and table (Polymetis uses 0.05 m in free space)
 level_ik:
   solver: daqp                      # DESIGN: 10x faster than osqp and exact; osqp selectable

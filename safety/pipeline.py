@@ -400,7 +400,8 @@ class SafetyPipeline(_HoldReference):
 
     def _certify_state(self, s: State, prev: State | None = None) -> str:
         """'' when the state, the whole stop from it and (given ``prev``) the tick of motion from
-        ``prev`` to it are safe; else the first reason.
+        ``prev`` to it are safe; else the first reason. (The pieces that start the stop are
+        grown by that tick's step, which covers it.)
 
         Coverage: a time interval of the stop is certified by one box around its midpoint: per
         joint, as far as the joint can move in half the interval (|v| h + |a| h^2 / 2 + j h^3 / 6
@@ -417,12 +418,9 @@ class SafetyPipeline(_HoldReference):
         loaded = self.loaded
         lip = self.collision.lipschitz_m_per_rad
         checks = 0
-        if prev is not None:  # the tick of motion that leads to s (each joint moves monotonically in it)
-            reason, n = self._certify_box(0.5 * (s.q + prev.q), 0.5 * np.abs(s.q - prev.q), loaded)
-            checks += n
-            if reason:
-                self.times.samples = checks
-                return reason
+        # the tick of motion that leads to s (each joint moves monotonically in it) is covered by
+        # growing the box of the piece that starts the stop by that step
+        step = np.zeros(6) if prev is None else np.abs(s.q - prev.q)
         try:
             traj = self.timing.braking_trajectory(s)
         except TimingError as err:
@@ -439,6 +437,8 @@ class SafetyPipeline(_HoldReference):
             # within h of the midpoint a joint's acceleration changes by at most j h (the jerk
             # limit), so it moves at most |v| h + |a| h^2 / 2 + j h^3 / 6
             reach = (np.abs(mid.dq) + (0.5 * np.abs(mid.ddq) + jmax * half / 6.0) * half) * half
+            if a == 0.0:
+                reach = reach + step
             q_mid = mid.q
             extra_m = float(lip @ reach)
             if extra_m <= max_extra:

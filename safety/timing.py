@@ -105,6 +105,7 @@ class TimeParameterizer:
         self._otg = ruckig.Ruckig(6)
         self._in_track = self._input(ruckig.ControlInterface.Position)
         self._in_brake = self._input(ruckig.ControlInterface.Velocity)
+        self._scale: FloatArray | None = None  # the limit scaling last set on the tracking input
         self._traj = ruckig.Trajectory(6)
         self.state = State.rest(np.zeros(6))
 
@@ -160,6 +161,9 @@ class TimeParameterizer:
             scale = np.ones(6)
         else:
             scale = np.maximum(np.abs(direction) / np.max(np.abs(direction)), DIRECTION_FLOOR)
+        if self._scale is not None and np.array_equal(scale, self._scale):
+            return  # the same direction as last tick: the limits are set already
+        self._scale = scale
         inp.max_velocity = (lim.velocity_max * scale).tolist()
         inp.max_acceleration = (lim.acceleration_max * scale).tolist()
         inp.max_jerk = (lim.jerk_max * scale).tolist()

@@ -383,7 +383,7 @@ def _evaluate(
     if len(q):
         lo, hi = limits.position_min, limits.position_max
         pos_excess = float(np.max(np.maximum(lo - q, q - hi)))
-        inv.append(Invariant("position within limits [rad over]", pos_excess, 1e-9, pos_excess <= 1e-9))
+        inv.append(Invariant("position past its limit [rad, < 0 inside]", pos_excess, 1e-9, pos_excess <= 1e-9))
         jerk = np.diff(ddq, axis=0) / dt if len(ddq) > 1 else np.zeros((1, 6))
         for name, arr, lim in (
             ("velocity", dq, limits.velocity_max),

@@ -27,7 +27,7 @@ UR3E_VELOCITY_MAX_RAD_S = np.deg2rad([180.0, 180.0, 180.0, 360.0, 360.0, 360.0])
 
 def _vec(x: object, name: str) -> FloatArray:
     a = np.asarray(x, dtype=np.float64)
-    if a.shape != (6,) or not np.all(np.isfinite(a)):
+    if a.shape != (6,) or not (np.isfinite(a)).all():
         raise ValueError(f"{name} must be 6 finite numbers, got {np.asarray(x).tolist()}")
     a = a.copy()
     a.setflags(write=False)
@@ -60,10 +60,10 @@ class JointLimits:
             _vec(acceleration_max, "acceleration_max"),
             _vec(jerk_max, "jerk_max"),
         )
-        if np.any(lim.position_min >= lim.position_max):
+        if (lim.position_min >= lim.position_max).any():
             raise ValueError("every position_min must be below its position_max (is the position margin too large?)")
         for name in ("velocity_max", "acceleration_max", "jerk_max"):
-            if np.any(getattr(lim, name) <= 0):
+            if (getattr(lim, name) <= 0).any():
                 raise ValueError(f"{name} must be positive on every joint")
         return lim
 
@@ -110,7 +110,7 @@ class JointLimits:
         )
 
     def within_position(self, q: FloatArray, tol: float = 0.0) -> bool:
-        return bool(np.all(q >= self.position_min - tol) and np.all(q <= self.position_max + tol))
+        return bool((q >= self.position_min - tol).all() and (q <= self.position_max + tol).all())
 
     def worst_braking_time_s(self) -> float:
         """Upper bound on the time [s] a jerk-limited stop takes from any state within the limits:
@@ -142,7 +142,7 @@ class CartesianLimits:
 
     def __post_init__(self) -> None:
         lo, hi = np.asarray(self.workspace_min_m), np.asarray(self.workspace_max_m)
-        if lo.shape != (3,) or hi.shape != (3,) or np.any(lo >= hi):
+        if lo.shape != (3,) or hi.shape != (3,) or (lo >= hi).any():
             raise ValueError("the workspace needs 3 minima each below its maximum [m]")
         if not 0.0 < self.tilt_max_rad < np.pi / 2:
             raise ValueError(f"tilt_max must lie in (0, 90) deg, got {np.rad2deg(self.tilt_max_rad):.1f}")

@@ -87,13 +87,13 @@ def validate_target(
         return Verdict("validate", False, "target is not numeric"), None
     if a.shape != (6,):
         return Verdict("validate", False, f"target has shape {a.shape}, expected (6,)"), None
-    if not np.all(np.isfinite(a)):
+    if not (np.isfinite(a)).all():
         return Verdict("validate", False, "target is not finite (NaN or inf)"), None
     age = now - t_obs
     if not np.isfinite(age) or age > max_age_s:
         return Verdict("validate", False, f"target is {age:.3f} s old (max {max_age_s} s)", float(age)), None
     lo, hi = limits.position_min, limits.position_max
-    if np.any(a < lo) or np.any(a > hi):
+    if (a < lo).any() or (a > hi).any():
         over = float(np.max(np.maximum(lo - a, a - hi)))
         j = int(np.argmax(np.maximum(lo - a, a - hi)))
         return Verdict("validate", False, f"joint {j} target outside position limits by {over:.3f} rad", over), None
@@ -102,13 +102,13 @@ def validate_target(
 
 def last_line(q: FloatArray, dq: FloatArray, ddq: FloatArray, limits: JointLimits) -> Verdict:
     """Stage 5: the setpoint itself is finite and within every joint limit."""
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))):
+    if not ((np.isfinite(q)).all() and (np.isfinite(dq)).all() and (np.isfinite(ddq)).all()):
         return Verdict("last_line", False, "setpoint is not finite")
     if not limits.within_position(q, tol=POSITION_TOL_RAD):
         return Verdict("last_line", False, "setpoint outside position limits")
-    if np.any(np.abs(dq) > limits.velocity_max * (1 + LIMIT_REL_TOL)):
+    if (np.abs(dq) > limits.velocity_max * (1 + LIMIT_REL_TOL)).any():
         return Verdict("last_line", False, "setpoint velocity over its limit")
-    if np.any(np.abs(ddq) > limits.acceleration_max * (1 + LIMIT_REL_TOL)):
+    if (np.abs(ddq) > limits.acceleration_max * (1 + LIMIT_REL_TOL)).any():
         return Verdict("last_line", False, "setpoint acceleration over its limit")
     return Verdict("last_line", True)
 
@@ -336,8 +336,8 @@ class SafetyPipeline(_HoldReference):
         """'' when every configuration within ``extra_rad`` (6,) per joint of q, whose points lie
         within ``extra_m`` of q's, is safe; else the reason."""
         if not (
-            np.all(q - extra_rad >= self.limits.position_min - POSITION_TOL_RAD)
-            and np.all(q + extra_rad <= self.limits.position_max + POSITION_TOL_RAD)
+            (q - extra_rad >= self.limits.position_min - POSITION_TOL_RAD).all()
+            and (q + extra_rad <= self.limits.position_max + POSITION_TOL_RAD).all()
         ):
             j = int(np.argmax(np.maximum(self.limits.position_min - q, q - self.limits.position_max) + extra_rad))
             return f"joint {j} would pass its position limit"
@@ -368,7 +368,7 @@ class SafetyPipeline(_HoldReference):
         """
         lo, hi = center - reach, center + reach
         n = self._n_boxes
-        if n and np.any(np.all(self._box_lo[:n] <= lo, axis=1) & np.all(self._box_hi[:n] >= hi, axis=1)):
+        if n and ((self._box_lo[:n] <= lo).all(axis=1) & (self._box_hi[:n] >= hi).all(axis=1)).any():
             return "", 0
         col = self.collision
         big = 2.0 * reach + BOX_SLACK_RAD
@@ -411,9 +411,9 @@ class SafetyPipeline(_HoldReference):
         one box covers a long stop; near the bowl the stop is certified in pieces of a few mm,
         most of them already certified by earlier ticks.
         """
-        if np.any(np.abs(s.dq) > self.limits.velocity_max * (1 + LIMIT_REL_TOL)):
+        if (np.abs(s.dq) > self.limits.velocity_max * (1 + LIMIT_REL_TOL)).any():
             return "velocity over its limit"
-        if np.any(np.abs(s.ddq) > self.limits.acceleration_max * (1 + LIMIT_REL_TOL)):
+        if (np.abs(s.ddq) > self.limits.acceleration_max * (1 + LIMIT_REL_TOL)).any():
             return "acceleration over its limit"
         loaded = self.loaded
         lip = self.collision.lipschitz_m_per_rad
@@ -473,7 +473,7 @@ class SafetyPipeline(_HoldReference):
         reach = np.abs(s.q - prev.q) + (np.abs(s.dq) + s.ddq**2 / (2.0 * lim.jerk_max)) * traj.duration_s
         col = self.collision
         extra_m = float(col.local_lipschitz_m_per_rad(prev.q, reach) @ reach)
-        if not (np.all(prev.q - reach >= lim.position_min) and np.all(prev.q + reach <= lim.position_max)):
+        if not ((prev.q - reach >= lim.position_min).all() and (prev.q + reach <= lim.position_max).all()):
             return "a joint could pass its position limit"
         slack = col.slack_m(prev.q)  # runs forward kinematics at prev.q
         if slack < extra_m:
@@ -556,7 +556,7 @@ class SafetyPipeline(_HoldReference):
         except TimingError as err:
             self.brake_reason = str(err)
             return None
-        if s.at_rest() and not np.any(np.abs(s.ddq) > 1e-9):
+        if s.at_rest() and not (np.abs(s.ddq) > 1e-9).any():
             self.mode = Mode.HOLD
             s = State.rest(s.q)
         return s

@@ -20,6 +20,7 @@ a cloud service). ``Trajectory.position_extrema`` of a velocity-interface stop i
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -44,7 +45,7 @@ class TimingError(RuntimeError):
 
 
 def _finite(s: State, what: str) -> None:
-    if not (np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.dq)) and np.all(np.isfinite(s.ddq))):
+    if not ((np.isfinite(s.q)).all() and (np.isfinite(s.dq)).all() and (np.isfinite(s.ddq)).all()):
         raise TimingError(f"{what}: the state is not finite")
 
 
@@ -62,7 +63,7 @@ class State:
 
     def at_rest(self, tol_rad_s: float = 1e-6) -> bool:
         """Velocity (and acceleration, in rad/s^2) within ``tol_rad_s`` of zero on every joint."""
-        return bool(np.all(np.abs(self.dq) <= tol_rad_s) and np.all(np.abs(self.ddq) <= tol_rad_s))
+        return bool((np.abs(self.dq) <= tol_rad_s).all() and (np.abs(self.ddq) <= tol_rad_s).all())
 
 
 class BrakingTrajectory:
@@ -106,6 +107,9 @@ class TimeParameterizer:
         self._in_track = self._input(ruckig.ControlInterface.Position)
         self._in_brake = self._input(ruckig.ControlInterface.Velocity)
         self._scale: FloatArray | None = None  # the limit scaling last set on the tracking input
+        self._amax = limits.acceleration_max.tolist()
+        self._jmax = limits.jerk_max.tolist()
+        self._vmax = limits.velocity_max.tolist()
         self._traj = ruckig.Trajectory(6)
         self.state = State.rest(np.zeros(6))
 
@@ -157,7 +161,7 @@ class TimeParameterizer:
         robot moves on the straight joint-space line of the reference (unsynchronized joints
         would each arrive in their own time and bow the path, e.g. toward a bowl wall)."""
         lim = self.limits
-        if direction is None or not np.any(direction):
+        if direction is None or not (direction).any():
             scale = np.ones(6)
         else:
             scale = np.maximum(np.abs(direction) / np.max(np.abs(direction)), DIRECTION_FLOOR)
@@ -189,39 +193,43 @@ class TimeParameterizer:
         """
         inp = self._in_track
         s = self.state
-        _finite(s, "track")
-        if not (np.all(np.isfinite(goal_q)) and np.all(np.isfinite(goal_dq))):
+        # plain floats: six-element numpy operations cost 1-3 us each, this runs every servo tick
+        q, dq, ddq = s.q.tolist(), s.dq.tolist(), s.ddq.tolist()
+        g, gv = goal_q.tolist(), goal_dq.tolist()
+        if not math.isfinite(sum(q) + sum(dq) + sum(ddq)):
+            raise TimingError("track: the state is not finite")
+        if not math.isfinite(sum(g) + sum(gv)):
             raise TimingError("track: the reference is not finite")
-        self._current(inp, s)
-        inp.target_position = goal_q.tolist()
-        err = goal_q - s.q
-        toward = np.sign(goal_dq) * np.sign(err) >= 0.0
-        d = np.abs(err)
-        lim = self.limits
-        by_acc = np.sqrt(s.dq * s.dq + lim.acceleration_max * d)
-        by_jerk = np.abs(s.dq) + 0.25 * lim.jerk_max * np.cbrt(6.0 * d / lim.jerk_max) ** 2
-        reach = np.minimum(by_acc, by_jerk)
-        if final_q is not None:  # the reference comes to rest at final_q: arrive slow enough to stop there
-            rest = np.abs(final_q - goal_q)
-            stop = np.minimum(
-                np.sqrt(lim.acceleration_max * rest), 0.5 * lim.jerk_max * np.cbrt(rest / lim.jerk_max) ** 2
-            )
-            reach = np.minimum(reach, stop)
-        v = np.where(toward, np.sign(goal_dq) * np.minimum(np.abs(goal_dq), reach), goal_dq)
-        vmax = self.limits.velocity_max
-        inp.target_velocity = np.clip(v, -vmax, vmax).tolist()
+        fq = None if final_q is None else final_q.tolist()
+        amax, jmax, vmax = self._amax, self._jmax, self._vmax
+        v = []
+        for i in range(6):
+            e, gvi = g[i] - q[i], gv[i]
+            if gvi * e >= 0.0:  # the reference runs away from the setpoint (or one of them is still)
+                d = abs(e)
+                reach = min(
+                    math.sqrt(dq[i] * dq[i] + amax[i] * d), abs(dq[i]) + 0.25 * jmax[i] * (6.0 * d / jmax[i]) ** (2 / 3)
+                )
+                if fq is not None:  # the reference comes to rest at final_q: arrive slow enough to stop there
+                    r = abs(fq[i] - g[i])
+                    reach = min(reach, math.sqrt(amax[i] * r), 0.5 * jmax[i] * (r / jmax[i]) ** (2 / 3))
+                gvi = math.copysign(min(abs(gvi), reach), gvi)
+            v.append(max(-vmax[i], min(vmax[i], gvi)))
+        inp.current_position, inp.current_velocity, inp.current_acceleration = q, dq, ddq
+        inp.target_position = g
+        inp.target_velocity = v
         # no synchronization: to arrive together at a MOVING reference, a joint with time to
         # spare would first back away (a time-synchronized profile to a non-zero target velocity)
         self._scale_limits(inp, direction)
         nxt = self._next(inp, "track", sync=False)
-        if not np.any(goal_dq) and np.all(np.abs(nxt.q - goal_q) <= SNAP_RAD) and nxt.at_rest(SNAP_RAD):
+        if not any(gv) and (np.abs(nxt.q - goal_q) <= SNAP_RAD).all() and nxt.at_rest(SNAP_RAD):
             return State.rest(goal_q)  # arrived: exactly at rest (not at a denormal speed)
         return nxt
 
     def brake(self) -> State:
         """The next setpoint (not committed) of the jerk-limited stop from the current state."""
         _finite(self.state, "brake")
-        if self.state.at_rest(0.0) and not np.any(self.state.ddq):
+        if self.state.at_rest(0.0) and not (self.state.ddq).any():
             return State.rest(self.state.q)
         self._current(self._in_brake, self.state)
         return self._next(self._in_brake, "brake", sync=True)

@@ -171,6 +171,7 @@ def _plot(path: Path, tel: Telemetry, rep: dict[str, Any]) -> None:
         ax1.plot(x, np.linspace(0, 1, x.size), label=name)
     ax1.axvline(rep["budget_us"], color="k", ls="--", lw=1, label="1 ms budget")
     ax1.set_xscale("symlog", linthresh=10)
+    ax1.set_xlim(left=0.0)
     ax1.set_xlabel("time per servo tick [us]")
     ax1.set_ylabel("fraction of ticks")
     ax1.set_title("safety pipeline per tick, by stage (CDF)")

@@ -283,6 +283,9 @@ class ScenarioReport:
     max_carry_tilt_deg: float
     expectations: list[str] = field(default_factory=list)
     ticks: int = 0
+    #: for plots (not in the JSON): tick times [s], setpoints (T, 6) [rad], mode per tick, and
+    #: (time, stage) of every intervention
+    series: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -425,7 +428,48 @@ def _evaluate(
         max_carry_tilt_deg=max_tilt,
         expectations=expectations,
         ticks=tel.ticks,
+        series={
+            "t": tel.column("t_actual"),
+            "q": q,
+            "mode": tel.column("mode"),
+            "interventions": [(e["t"], e["stage"]) for e in tel.events if e["kind"] == "intervention"],
+        },
     )
+
+
+def plot_report(rep: ScenarioReport, path: Path) -> None:
+    """A PNG of one scenario: the commanded joint positions over time, braking and holding
+    shaded, each intervention marked by its stage, and the verdict in the title."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = rep.series
+    fig, ax = plt.subplots(figsize=(9, 4))
+    t, q, mode = s.get("t", np.zeros(0)), s.get("q", np.zeros((0, 6))), s.get("mode", np.zeros(0))
+    if len(t):
+        t = t - t[0]
+        for j in range(6):
+            ax.plot(t, q[:, j], lw=1.2, label=f"q{j}")
+        for code, color, label in ((1, "tab:red", "braking"), (2, "tab:gray", "holding")):
+            on = mode == code
+            if on.any():
+                ax.fill_between(
+                    t, 0, 1, where=on, color=color, alpha=0.15, transform=ax.get_xaxis_transform(), label=label
+                )
+        t0 = s["t"][0]
+        colors = {"validate": "tab:orange", "level_ik": "tab:green", "certify": "tab:red", "watchdog": "tab:purple"}
+        for ti, stage in s.get("interventions", []):
+            ax.axvline(ti - t0, color=colors.get(stage, "k"), lw=0.6, alpha=0.6)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("commanded joint position [rad]")
+    verdict = "PASS" if rep.ok else "FAIL"
+    ax.set_title(f"{rep.name}: {verdict}, final state {rep.final_state} (lines: interventions by stage)", fontsize=10)
+    ax.legend(fontsize=7, ncol=4, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def _geometry_invariants(

@@ -50,6 +50,8 @@ HOLD_SPEED_FRACTION = 0.5
 #: certified joint-space boxes kept for reuse, and the slack [rad] added to each box checked
 BOX_CACHE = 48
 BOX_SLACK_RAD = 1e-3
+#: the largest first step [rad] accepted by the resume-away-from-a-boundary rule
+RESUME_STEP_RAD = 1e-3
 STAGES = ("validate", "level_ik", "timing", "certify", "watchdog", "last_line")
 
 
@@ -487,6 +489,36 @@ class SafetyPipeline(_HoldReference):
             return "a loaded spoon could tilt past the bound in the carry zone"
         return ""
 
+    def _margins(self, q: FloatArray) -> FloatArray:
+        """How far q (6,) is inside each constraint (higher is safer; >= 0 satisfied): exact
+        clearance past the margins [m], distance inside the workspace [m], carry-tilt room
+        [rad] (large outside the carry zone), and the tightest joint's room to its limit [rad]."""
+        slack = self.collision.slack_m(q)  # runs forward kinematics at q
+        tip = self.kin.tip_position()
+        tilt_room = 1.0
+        if self.in_carry_zone(tip, self.loaded or self._dips(tip)):
+            tilt_room = self.cart.tilt_max_rad - self.kin.tilt_rad()
+        joint_room = float(min((q - self.limits.position_min).min(), (self.limits.position_max - q).min()))
+        return np.array([slack, -self.cart.workspace_excess_m(tip), tilt_room, joint_room])
+
+    def _moves_away(self, s: State, prev: State) -> bool:
+        """Leaving a boundary the robot rests (or creeps) a hair from, where no box can be
+        certified (a box grows the margins equally in every direction): accept a step of at most
+        ``RESUME_STEP_RAD`` if, for every constraint, the committed state ``prev``, the candidate
+        ``s`` and the end of the stop from ``s`` are all inside it and neither of the latter two
+        is nearer its boundary than ``prev``. The steps are micrometres to a milliradian, so
+        between these configurations a constraint varies only by second-order amounts; within a
+        few ticks the robot is far enough from the boundary for the boxes again."""
+        try:
+            end = self.timing.braking_trajectory(s).end()
+        except TimingError:
+            return False
+        if float(np.max(np.abs(s.q - prev.q))) > RESUME_STEP_RAD:
+            return False
+        m0 = self._margins(prev.q)
+        m1, m2 = self._margins(s.q), self._margins(end)
+        return bool((m0 >= 0.0).all() and (m1 >= m0).all() and (m2 >= m0).all())
+
     # --- one servo tick --------------------------------------------------------------------------
     def _brake(self, reason: str, verdicts: list[Verdict], stage: str, magnitude: float = 0.0) -> None:
         if self.mode is Mode.TRACK:
@@ -518,6 +550,8 @@ class SafetyPipeline(_HoldReference):
                 reason = self._certify_state(cand, self.timing.state)
                 if reason and not self._certify_from_exact(cand, self.timing.state):
                     reason = ""  # the coarser certificate from exact distances holds
+                if reason and self._moves_away(cand, self.timing.state):
+                    reason = ""  # a hair from a boundary, slowly moving away from it
                 self.times.certify = time.perf_counter() - t1
                 if reason:
                     self._brake(reason, verdicts, "certify")

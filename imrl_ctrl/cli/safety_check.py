@@ -1,4 +1,4 @@
-"""``imrl-safety-check SCENARIO.yaml ... [--json PATH]``: run safety scenarios through the full
+"""``imrl-safety-check SCENARIO.yaml ... [--json PATH] [--plots DIR]``: run safety scenarios through the full
 executor on the sim backend and check the invariants.
 
 Exit 0 when every invariant held in every scenario, 1 when any was violated, 2 for a bad
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from imrl_ctrl.config import ConfigError
-from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, run_scenario
+from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, plot_report, run_scenario
 from imrl_ctrl.sim.foods import SceneError
 
 
@@ -26,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenarios", nargs="+", type=Path, help="scenario files (.yaml), or folders of them")
     p.add_argument("--json", type=Path, help="also write the full report here")
+    p.add_argument("--plots", type=Path, help="write one PNG per scenario here (setpoints, stops, interventions)")
     return p
 
 
@@ -86,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         wall = time.perf_counter() - t0
         print_report(rep, wall)
+        if args.plots:
+            args.plots.mkdir(parents=True, exist_ok=True)
+            plot_report(rep, args.plots / f"{path.stem}.png")
         failed += not rep.ok
         reports.append({**rep.as_dict(), "wall_s": round(wall, 2)})
         if args.json:  # written after every scenario: a crash later loses nothing already run

@@ -73,10 +73,6 @@ class BrakingTrajectory:
         self._traj = traj
         self.duration_s = float(traj.duration)
 
-    def positions(self, times_s: FloatArray) -> FloatArray:
-        """Positions (N, 6) [rad] at times (N,) [s] from the start of the stop."""
-        return np.array([self._traj.at_time(float(t))[0] for t in times_s], dtype=np.float64)
-
     def end(self) -> FloatArray:
         """Where the robot comes to rest (6,) [rad]."""
         return np.array(self._traj.at_time(self.duration_s)[0], dtype=np.float64)

@@ -204,7 +204,7 @@ def test_brake_at_rest_holds_exactly() -> None:
 
 
 def test_braking_trajectory_accessors_agree() -> None:
-    """position(t), state(t), positions(ts) and end() sample the same stop; it starts at the
+    """position(t), state(t) and end() sample the same stop; it starts at the
     state and ends at rest."""
     s0 = State(Q0.copy(), 0.5 * LIMITS.velocity_max, np.zeros(6))
     bt = _tp().braking_trajectory(s0)
@@ -218,7 +218,7 @@ def test_braking_trajectory_accessors_agree() -> None:
     np.testing.assert_allclose(last.ddq, 0.0, atol=1e-9)
     np.testing.assert_allclose(pe, bt.end(), atol=0)
     ts = np.linspace(0.0, bt.duration_s, 7)
-    np.testing.assert_allclose(bt.positions(ts), np.array([bt.position(t) for t in ts]), atol=0)
+    np.testing.assert_allclose([bt.state(t).q for t in ts], np.array([bt.position(t) for t in ts]), atol=0)
     assert np.all((bt.end() - Q0) > 0.0)  # moving forward, it stops ahead
 
 

@@ -67,7 +67,7 @@ class State:
 
 
 class BrakingTrajectory:
-    """The jerk-limited stop from a state: ``duration_s``, ``positions(t)`` and position extrema."""
+    """The jerk-limited stop from a state: ``duration_s``, ``position(t)``, ``state(t)`` and ``end()``."""
 
     def __init__(self, traj: ruckig.Trajectory) -> None:
         self._traj = traj

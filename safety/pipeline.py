@@ -270,9 +270,10 @@ class SafetyPipeline(_HoldReference):
         return (Mode.TRACK, Mode.BRAKE, Mode.HOLD).index(self.mode)
 
     # --- the carry rule --------------------------------------------------------------------------
-    def _tip_and_tilt(self, q: FloatArray) -> tuple[FloatArray, float]:
+    def _tip(self, q: FloatArray) -> FloatArray:
+        """Spoon tip position (3,) [m] at q (runs forward kinematics)."""
         self.kin.forward(q)
-        return self.kin.tip_position(), self.kin.tilt_rad()
+        return self.kin.tip_position()
 
     def in_carry_zone(self, tip: FloatArray, loaded: bool) -> bool:
         return loaded and bool(tip[2] > self.cart.rim_z_m + self.cart.carry_zone_height_m)
@@ -290,7 +291,7 @@ class SafetyPipeline(_HoldReference):
         self.watchdog.reset(now)
         self._forget_boxes()
         self.mode = Mode.HOLD
-        tip, _ = self._tip_and_tilt(np.asarray(q, dtype=np.float64))
+        tip = self._tip(np.asarray(q, dtype=np.float64))
         self.loaded = self._dips(tip)
         reason = self._certify_state(self.timing.state)
         if reason:
@@ -310,8 +311,8 @@ class SafetyPipeline(_HoldReference):
         if a is None:
             self.interventions[verdict.stage] += 1
             return verdict
-        tip, _ = self._tip_and_tilt(a)
-        if (self.loaded or self._dips(self.kin.tip_position())) and tip[2] > (
+        tip = self._tip(a)
+        if (self.loaded or self._dips(tip)) and tip[2] > (
             self.cart.rim_z_m + self.cart.carry_zone_height_m - self.projection_lead_m
         ):
             proj = self.level_ik.project(a)
@@ -572,7 +573,7 @@ class SafetyPipeline(_HoldReference):
                 return self._stop_output(verdicts)
             self.timing.commit(stop)
         s = self.timing.state
-        tip, _ = self._tip_and_tilt(s.q)
+        tip = self._tip(s.q)
         if not self.loaded and self._dips(tip):
             self.loaded = True
             self._forget_boxes()

@@ -342,12 +342,17 @@ def parse_model(model: type[M], data: Any, source: str) -> M:
 
 
 def load_yaml(path: Path) -> Any:
+    return read_yaml(path)[1]
+
+
+def read_yaml(path: Path) -> tuple[str, Any]:
+    """A YAML file's text and its parsed data; ConfigError says what is wrong (with the line)."""
     try:
         text = path.read_text()
     except OSError as err:
         raise ConfigError(f"cannot read {path}: {err.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        return text, yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

@@ -43,7 +43,7 @@ from pydantic import Field, ValidationError, model_validator
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver
 from imrl_ctrl.clock import SimClock
-from imrl_ctrl.config import ConfigError, _Strict, load_bowl, load_food, load_robot, load_run, load_safety
+from imrl_ctrl.config import ConfigError, _Strict, load_bowl, load_food, load_robot, load_run, load_safety, read_yaml
 from imrl_ctrl.executor import Executor, State
 from imrl_ctrl.safety_layer import build_pipeline, joint_limits
 from imrl_ctrl.sim.expert import ScriptedExpert
@@ -142,17 +142,8 @@ def _line_of(node: yaml.Node | None, loc: tuple[int | str, ...]) -> int | None:
 
 def load_scenario(path: Path) -> Scenario:
     """Parse and validate a scenario file; ConfigError names the line and the reason."""
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read it ({err.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-        root = yaml.compose(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}{where}: not valid YAML ({getattr(err, 'problem', err)})") from None
+    text, data = read_yaml(path)
+    root = yaml.compose(text)  # the same text parsed already: for the line of each error
     if not isinstance(data, dict):
         raise ConfigError(f"{path} line 1: a scenario is a mapping of keys (name, bowl, initial_q, ...)")
     try:

@@ -37,5 +37,16 @@ class Cameras:
         self._renderer.update_scene(data, camera=camera)
         return np.asarray(self._renderer.render(), dtype=np.uint8).copy()
 
+    def render_mask(self, data: mujoco.MjData, camera: str, geom_ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Ground-truth mask (H, W) bool: the pixels where one of ``geom_ids`` is the visible surface
+        (MuJoCo's segmentation rendering; a transparent geom in front still counts as in front)."""
+        self._renderer.enable_segmentation_rendering()
+        try:
+            self._renderer.update_scene(data, camera=camera)
+            seg = np.asarray(self._renderer.render())
+        finally:
+            self._renderer.disable_segmentation_rendering()
+        return np.isin(seg[..., 0], geom_ids) & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
+
     def close(self) -> None:
         self._renderer.close()

@@ -193,6 +193,10 @@ class World:
     def particle_count(self) -> int:
         return self.particles.count
 
+    def food_geom_ids(self) -> NDArray[np.int64]:
+        """Geom ids of the food still in the world (for ground-truth food masks), shape (n_active,)."""
+        return np.asarray(self._particle_geom[self.active], dtype=np.int64)
+
     def particle_positions(self) -> NDArray[np.float64]:
         """World positions of every particle (removed ones too), shape (N, 3) [m]."""
         return self.data.qpos[self.particle_qpos_index].reshape(-1, 3).copy()

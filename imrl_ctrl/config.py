@@ -289,6 +289,55 @@ class RunConfig(_Strict):
     metrics: MetricsConfig = MetricsConfig()
 
 
+class RecordConfig(_Strict):
+    """A demonstration set for ``imrl-record`` (configs/record/*.yaml).
+
+    Demo i (0-based) of ``foods[j]`` is one scoop from a fresh bowl; its seed (scene and policy) is
+    ``seed * 1_000_000 + 1_000 * j + i`` and its fill fraction is drawn uniformly from
+    ``fill_range`` by ``numpy.random.default_rng(that seed)``. Demos are interleaved by food (demo N
+    is i = N // len(foods), j = N % len(foods)), so a recording cut short is still balanced.
+    Physics, executor and metric settings come from the run config ``run``.
+    """
+
+    bowl: str = "white_circular"
+    foods: list[str] = Field(default=["cereal", "jello", "water"], min_length=1)
+    demos_per_food: int = Field(default=10, ge=1, le=999)
+    seed: int = Field(default=0, ge=0, le=1_000_000)
+    fill_range: tuple[float, float] = (0.35, 0.7)
+    render_size_px: int = Field(default=128, ge=32, le=1024)
+    policy: str = "expert"
+    robot: str = "ur3e"
+    safety: str = Field(default="default", description="a name in configs/safety/, a YAML path, or 'off'")
+    run: str = Field(default="default", description="the run config (configs/run/) for sim, executor and metrics")
+    out: Path = Path("data/demos.hdf5")
+
+    @field_validator("foods")
+    @classmethod
+    def _unique_foods(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"every food may appear once, got {v}")
+        if len(v) > 999:
+            raise ValueError("at most 999 foods")
+        return v
+
+    @field_validator("fill_range")
+    @classmethod
+    def _fill_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0.0 < v[0] <= v[1] <= 0.9:
+            raise ValueError(f"fill_range must be [low, high] with 0 < low <= high <= 0.9, got {list(v)}")
+        return v
+
+    def demo_seed(self, food_index: int, demo_index: int) -> int:
+        """The seed of demo ``demo_index`` of ``foods[food_index]`` (see the class docstring)."""
+        return self.seed * 1_000_000 + 1_000 * food_index + demo_index
+
+    def demo_fill(self, seed: int) -> float:
+        """The fill fraction of the demo with ``seed``: uniform in ``fill_range``."""
+        import numpy as np
+
+        return float(np.random.default_rng(seed).uniform(*self.fill_range))
+
+
 class RobotConfig(_Strict):
     """A robot (configs/robot/*.yaml): its hardware joint range and speed, and the IK seed of its home."""
 
@@ -299,6 +348,57 @@ class RobotConfig(_Strict):
     velocity_max_rad_s: Vec6
     home_seed_q_rad: Vec6 = Field(description="the home pose is the IK solution closest to this [rad]")
     home_height_above_rim_m: float = Field(default=0.10, gt=0.0)
+
+
+class ViewRangeConfig(_Strict):
+    """Camera-pose variation of the food images: a free camera looking at the bowl (degrees, metres)."""
+
+    distance_m: tuple[float, float] = (0.28, 0.45)
+    elevation_deg: tuple[float, float] = (-80.0, -35.0)
+    azimuth_deg: tuple[float, float] = (0.0, 360.0)
+    lookat_jitter_m: float = Field(default=0.015, ge=0.0, le=0.05)
+    fovy_deg: tuple[float, float] = (35.0, 50.0)
+
+
+class LightingRangeConfig(_Strict):
+    """Lighting variation: headlight ambient and diffuse, top-light diffuse (grey levels in [0, 1])."""
+
+    ambient: tuple[float, float] = (0.25, 0.6)
+    diffuse: tuple[float, float] = (0.3, 0.7)
+    top_light: tuple[float, float] = (0.2, 0.8)
+
+
+class FoodImagesConfig(_Strict):
+    """The labelled food-image set (configs/food_images/*.yaml), rendered by ``imrl-food-images``.
+
+    Every food x bowl x fill fraction is one scene (its own seed); each scene is seen from
+    ``views_per_scene`` camera poses under varied lighting. ``holdout_fraction`` of the scenes of
+    every food (whole scenes, so no view of a held-out scene is trained on) form the test split.
+    """
+
+    foods: list[str] = Field(default_factory=list, description="names in configs/foods/; empty = every shipped food")
+    bowls: list[str] = Field(default_factory=list, description="names in configs/bowls/; empty = every shipped bowl")
+    fill_fractions: list[float] = Field(default=[0.2, 0.4, 0.6, 0.8], min_length=1)
+    views_per_scene: int = Field(default=6, ge=1, le=100)
+    size_px: int = Field(default=128, ge=32, le=512)
+    seed: int = 0
+    holdout_fraction: float = Field(default=0.2, ge=0.0, lt=1.0)
+    settle_s: float = Field(default=0.4, ge=0.0)
+    view: ViewRangeConfig = ViewRangeConfig()
+    lighting: LightingRangeConfig = LightingRangeConfig()
+    sim: SimConfig = SimConfig()
+
+    @field_validator("fill_fractions")
+    @classmethod
+    def _fills_in_range(cls, v: list[float]) -> list[float]:
+        bad = [f for f in v if not 0.0 < f <= 0.9]
+        if bad:
+            raise ValueError(f"every fill fraction must lie in (0, 0.9], got {bad}")
+        return v
+
+
+def load_food_images(name_or_path: str = "default") -> FoodImagesConfig:
+    return load(FoodImagesConfig, "food_images", name_or_path)
 
 
 M = TypeVar("M", bound=BaseModel)
@@ -412,3 +512,7 @@ def load_run(name_or_path: str = "default", overrides: dict[str, Any] | None = N
         raise ConfigError(f"{path}: expected a mapping of keys to values")
     data = {**data, **(overrides or {})}
     return parse_model(RunConfig, data, str(path))
+
+
+def load_record(name_or_path: str = "default") -> RecordConfig:
+    return load(RecordConfig, "record", name_or_path)

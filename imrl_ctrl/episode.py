@@ -98,11 +98,14 @@ def run_scoops(
     telemetry: Telemetry,
     *,
     frames: bool = True,
+    masks: bool = False,
     on_scoop: Callable[[ScoopResult, float], None] | None = None,
     on_pipeline: Callable[[Any], None] | None = None,
 ) -> RunResult:
     """Run ``cfg.scoops`` sequential scoops and score each. ``frames`` renders a contact sheet
-    (skipped in realtime mode, where rendering in the servo thread would make ticks late)."""
+    (skipped in realtime mode, where rendering in the servo thread would make ticks late).
+    ``masks``: the observer also renders ground-truth food masks into the privileged observation
+    (for recorders; needs a policy with ``needs_frames``)."""
     wall0 = time.perf_counter()
     world = World(SceneSpec(bowl, food, cfg.fill_fraction, cfg.seed, cfg.sim))
     world.robot.teleport(world.data, home_q(world, robot))
@@ -110,7 +113,7 @@ def run_scoops(
     ex_cfg = cfg.executor
     backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)
     clock: Clock = RealtimeSimClock(world) if cfg.realtime else SimClock(world)
-    observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px)
+    observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px, masks=masks)
     pipeline = build_pipeline(
         cfg.safety,
         robot,

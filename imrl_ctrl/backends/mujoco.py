@@ -93,14 +93,21 @@ class Snapshot:
 
 class SimObserver:
     """Builds Observations from snapshots: joint history, camera frames (when asked for) and
-    the privileged ground truth. Renders from its own MjData, with one renderer per thread."""
+    the privileged ground truth. Renders from its own MjData, with one renderer per thread.
 
-    def __init__(self, world: World, k: int = 1, frames: bool = False, size: int = 128) -> None:
+    ``masks``: with the frames, also render each camera's ground-truth target-food mask (the food
+    still in the world at the snapshot) into ``SimPrivileged.food_masks``; needs ``frames``.
+    """
+
+    def __init__(self, world: World, k: int = 1, frames: bool = False, size: int = 128, masks: bool = False) -> None:
         if k < 1:
             raise ValueError(f"frame/joint history k must be >= 1, got {k}")
+        if masks and not frames:
+            raise ValueError("food masks are rendered with the frames: masks=True needs frames=True")
         self.world = world
         self.k = k
         self.frames = frames
+        self.masks = masks
         self.size = size
         self._data = mujoco.MjData(world.model)
         self._local = threading.local()
@@ -124,13 +131,26 @@ class SimObserver:
             self._local.cams = cams
         return cams
 
-    def render(self, snap: Snapshot) -> dict[str, NDArray[np.uint8]]:
+    def _pose(self, snap: Snapshot) -> mujoco.MjData:
         d = self._data
         d.qpos[:] = snap.qpos
         d.qvel[:] = snap.qvel
         mujoco.mj_forward(self.world.model, d)
-        cams = self._cameras()
+        return d
+
+    def render(self, snap: Snapshot) -> dict[str, NDArray[np.uint8]]:
+        """RGB (H, W, 3) uint8 per camera."""
+        d, cams = self._pose(snap), self._cameras()
         return {c: cams.render(d, c) for c in CAMERAS}
+
+    def render_with_masks(
+        self, snap: Snapshot
+    ) -> tuple[dict[str, NDArray[np.uint8]], dict[str, NDArray[np.bool_]]]:
+        """RGB (H, W, 3) uint8 and the ground-truth target-food mask (H, W) bool per camera; the
+        mask covers the particles active in ``snap`` (eaten ones are excluded)."""
+        d, cams = self._pose(snap), self._cameras()
+        ids = self.world.food_geom_ids(snap.active)
+        return {c: cams.render(d, c) for c in CAMERAS}, {c: cams.render_mask(d, c, ids) for c in CAMERAS}
 
     def observe(self, snap: Snapshot) -> Observation:
         w = self.world
@@ -138,8 +158,12 @@ class SimObserver:
         self._q_hist = ([*self._q_hist, q])[-self.k :]
         q_hist = np.stack([self._q_hist[0]] * (self.k - len(self._q_hist)) + self._q_hist)
         frames = None
+        masks = None
         if self.frames:
-            imgs = self.render(snap)
+            if self.masks:
+                imgs, masks = self.render_with_masks(snap)
+            else:
+                imgs = self.render(snap)
             self._wrist_hist = ([*self._wrist_hist, imgs["wrist_cam"]])[-self.k :]
             self._t_hist = ([*self._t_hist, snap.t])[-self.k :]
             pad = self.k - len(self._wrist_hist)
@@ -156,6 +180,7 @@ class SimObserver:
             bowl=w.bowl,
             bowl_origin_m=w.bowl_origin_m,
             food=w.scene.food,
+            food_masks=masks,
         )
         return Observation(
             t=snap.t,

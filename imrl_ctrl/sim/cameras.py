@@ -33,11 +33,13 @@ class Cameras:
             ) from None
         self.size = size
 
-    def render(self, data: mujoco.MjData, camera: str) -> NDArray[np.uint8]:
+    def render(self, data: mujoco.MjData, camera: str | mujoco.MjvCamera) -> NDArray[np.uint8]:
         self._renderer.update_scene(data, camera=camera)
         return np.asarray(self._renderer.render(), dtype=np.uint8).copy()
 
-    def render_mask(self, data: mujoco.MjData, camera: str, geom_ids: NDArray[np.int64]) -> NDArray[np.bool_]:
+    def render_mask(
+        self, data: mujoco.MjData, camera: str | mujoco.MjvCamera, geom_ids: NDArray[np.int64]
+    ) -> NDArray[np.bool_]:
         """Ground-truth mask (H, W) bool: the pixels where one of ``geom_ids`` is the visible surface
         (MuJoCo's segmentation rendering; a transparent geom in front still counts as in front)."""
         self._renderer.enable_segmentation_rendering()

@@ -193,9 +193,11 @@ class World:
     def particle_count(self) -> int:
         return self.particles.count
 
-    def food_geom_ids(self) -> NDArray[np.int64]:
-        """Geom ids of the food still in the world (for ground-truth food masks), shape (n_active,)."""
-        return np.asarray(self._particle_geom[self.active], dtype=np.int64)
+    def food_geom_ids(self, active: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
+        """Geom ids of the food still in the world (for ground-truth food masks), shape (n_active,).
+        ``active``: which particles count, shape (N,) bool (a snapshot's); default the world's now."""
+        which = self.active if active is None else active
+        return np.asarray(self._particle_geom[which], dtype=np.int64)
 
     def particle_positions(self) -> NDArray[np.float64]:
         """World positions of every particle (removed ones too), shape (N, 3) [m]."""

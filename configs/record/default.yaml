@@ -1,0 +1,14 @@
+# imrl-record defaults: the paper's demonstration set (30 demos in the seen bowl, 10 per seen food).
+# Demo i of foods[j] runs from a fresh bowl with seed = seed * 1_000_000 + 1_000 * j + i (scene and
+# policy) and a fill fraction drawn uniformly from fill_range by numpy.random.default_rng(that seed).
+bowl: white_circular
+foods: [cereal, jello, water]
+demos_per_food: 10
+seed: 0
+fill_range: [0.35, 0.7]   # of the bowl's volume; the expert is tuned at 0.5 and weak at 0.25
+render_size_px: 128       # both cameras, square
+policy: expert            # the scripted demonstrator
+robot: ur3e
+safety: default           # configs/safety/default.yaml, a YAML path, or "off"
+run: default              # configs/run/default.yaml: physics, executor rates, metric thresholds
+out: data/demos.hdf5

@@ -1,0 +1,93 @@
+"""Configs of the learning side (configs/policy/*.yaml): pydantic models, unknown keys rejected.
+
+``policies`` cannot import ``imrl_ctrl``: the YAML is read by the command (``imrl-train``), which
+hands the parsed mapping to ``RepresentationTrainConfig.model_validate``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+EncoderKind = Literal["efficientnet_lite0", "resnet18", "resnet50", "small_cnn"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class EncoderConfig(_Strict):
+    kind: EncoderKind = "efficientnet_lite0"
+    weights_path: str | None = Field(default=None, description="ImageNet weights of resnet18/50 (a local file)")
+    fine_tune: bool = True
+    input_size_px: int = Field(default=96, ge=32, le=512)
+
+
+class LossTerm(_Strict):
+    enabled: bool = True
+    weight: float = Field(default=1.0, ge=0.0)
+
+
+class TripletTerm(LossTerm):
+    margin: float = Field(default=0.2, gt=0.0, description="alpha, on L2-normalised embeddings")
+    mining: Literal["batch_hard", "batch_all"] = "batch_hard"
+
+
+class LossesConfig(_Strict):
+    """lambda_CE L_CE + lambda_tri L_tri + lambda_temp L_temp + lambda_full L_full; each switchable."""
+
+    ce: LossTerm = LossTerm()
+    triplet: TripletTerm = TripletTerm()
+    temporal: LossTerm = LossTerm()
+    fullness: LossTerm = LossTerm()
+
+
+class ModelConfig(_Strict):
+    z_vp_dim: int = Field(default=64, ge=2, le=1024, description="visual-physical embedding")
+    z_u_dim: int = Field(default=32, ge=2, le=1024, description="temporal-dynamics embedding")
+    temporal_frames: int = Field(default=4, ge=2, le=16, description="N frames shuffled per sequence")
+
+
+class AugmentConfig(_Strict):
+    """The paper's augmentations: random centre crop, horizontal flip, colour jitter, Gaussian blur."""
+
+    crop_scale: tuple[float, float] = (0.75, 1.0)
+    hflip: float = Field(default=0.5, ge=0.0, le=1.0)
+    brightness: float = Field(default=0.3, ge=0.0)
+    contrast: float = Field(default=0.3, ge=0.0)
+    saturation: float = Field(default=0.2, ge=0.0)
+    hue: float = Field(default=0.02, ge=0.0, le=0.5)
+    blur_p: float = Field(default=0.3, ge=0.0, le=1.0)
+    blur_sigma: tuple[float, float] = (0.1, 1.5)
+
+
+class DataConfig(_Strict):
+    food_images: str = Field(default="data/food_images.hdf5", description="imrl-food-images output")
+    demos: str | None = Field(default="data/demos.hdf5", description="imrl-record output (temporal loss)")
+    real_photos_csv: str | None = Field(default=None, description="CSV file,food_type,property,fullness")
+    real_photos_heldout_fraction: float = Field(default=0.2, ge=0.0, lt=1.0)
+
+
+class OptimConfig(_Strict):
+    epochs: int = Field(default=8, ge=1, le=10_000)
+    steps_per_epoch: int | None = Field(default=None, ge=1, description="default: one pass over the images")
+    properties_per_batch: int = Field(default=4, ge=2, description="P of the P x K batch sampler")
+    images_per_property: int = Field(default=8, ge=2, description="K of the P x K batch sampler")
+    sequences_per_batch: int = Field(default=4, ge=1, description="temporal sequences per step")
+    lr: float = Field(default=3e-4, gt=0.0)
+    encoder_lr_scale: float = Field(default=0.3, gt=0.0, description="a pretrained backbone learns slower")
+    weight_decay: float = Field(default=1e-4, ge=0.0)
+    seed: int = 0
+    threads: int = Field(default=1, ge=1, description="torch threads (2 ran 2-20x slower on the shared box)")
+
+
+class RepresentationTrainConfig(_Strict):
+    """``imrl-train --stage representation CONFIG``."""
+
+    encoder: EncoderConfig = EncoderConfig()
+    model: ModelConfig = ModelConfig()
+    losses: LossesConfig = LossesConfig()
+    augment: AugmentConfig = AugmentConfig()
+    data: DataConfig = DataConfig()
+    optim: OptimConfig = OptimConfig()

@@ -10,6 +10,7 @@ done is recorded until the scoop ends). ``DemoWriter`` writes the layout of ``po
 
 from __future__ import annotations
 
+import builtins
 import datetime
 import json
 import subprocess
@@ -73,7 +74,7 @@ class DemoSteps:
     bowl: str
     done: bool
 
-    @property
+    @builtins.property  # the field "property" shadows the builtin in this class body
     def num_samples(self) -> int:
         return int(self.t.shape[0])
 

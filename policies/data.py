@@ -16,8 +16,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-import torchvision.transforms.v2.functional as TF
 from numpy.typing import NDArray
+from torchvision.transforms.v2 import functional as TF  # noqa: N812
 
 from policies.config import AugmentConfig
 
@@ -269,11 +269,14 @@ class Sequences:
 def load_sequences(path: str | Path, split: str) -> Sequences:
     """Eye-in-hand frames of the demos in filter key ``mask/<split>`` (``train`` or ``valid``) of an
     ``imrl-record`` file (all demos when the file has no such key)."""
-    from policies.demos import DemoFile
+    from policies.demos import DemoFile, DemoFormatError
 
-    demos = DemoFile(path)
-    names = demos.demo_names(split if split in demos.filter_keys() else None)
-    frames = tuple(demos.obs(name, "eye_in_hand_rgb") for name in names)
+    try:
+        with DemoFile(path) as demos:
+            names = demos.demos(split if split in demos.filter_keys() else None)
+            frames = tuple(demos.demo(name, ["eye_in_hand_rgb"]).obs["eye_in_hand_rgb"] for name in names)
+    except (DemoFormatError, OSError) as err:
+        raise DataError(f"demonstrations {path}: {err}") from None
     if not frames:
         raise DataError(f"{path}: no demonstrations in split {split!r}")
     return Sequences(frames, tuple(names))

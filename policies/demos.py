@@ -173,7 +173,9 @@ class DemoFile:
 
     # --- validation -------------------------------------------------------------------------------
     def _fail(self, what: str) -> DemoFormatError:
-        return DemoFormatError(f"{self.path}: {what}; files written by imrl-record have this layout (see policies/demos.py)")
+        return DemoFormatError(
+            f"{self.path}: {what}; files written by imrl-record have this layout (see policies/demos.py)"
+        )
 
     def _group(self, key: str) -> h5py.Group:
         g = self._f.get(key)
@@ -220,10 +222,7 @@ class DemoFile:
             where = f"data/{name}/{key}"
             if not isinstance(ds, h5py.Dataset):
                 raise self._fail(f"missing dataset {where!r}")
-            if spec.dtype is np.bytes_:
-                ok_dtype = ds.dtype.kind == "S"
-            else:
-                ok_dtype = ds.dtype == np.dtype(spec.dtype)
+            ok_dtype = ds.dtype.kind == "S" if spec.dtype is np.bytes_ else ds.dtype == np.dtype(spec.dtype)
             if not ok_dtype:
                 raise self._fail(f"{where} has dtype {ds.dtype}, expected {np.dtype(spec.dtype)}")
             want: list[int] = [T]

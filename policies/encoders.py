@@ -298,7 +298,9 @@ class SmallCNNEncoder(Encoder):
         return self.backbone(x)
 
 
-def build_encoder(kind: str, *, weights_path: WeightsPath | None = None, fine_tune: bool = True) -> Encoder:
+def build_encoder(
+    kind: str, *, weights_path: WeightsPath | None = None, fine_tune: bool = True, architecture_only: bool = False
+) -> Encoder:
     """Build the encoder ``kind`` (one of :data:`ENCODER_KINDS`).
 
     Args:
@@ -306,17 +308,21 @@ def build_encoder(kind: str, *, weights_path: WeightsPath | None = None, fine_tu
             ``resnet50`` (``weights_path`` required) or ``small_cnn`` (random unless ``weights_path``).
         weights_path: local weights file (.pth state_dict or .safetensors).
         fine_tune: train (True) or freeze (False) the encoder.
+        architecture_only: build the architecture with random weights and read no file: only for
+            loading a checkpoint that holds the whole model (``policies.train.load_trained``).
 
     Raises:
         ValueError: unknown ``kind`` (the message lists the valid ones).
         EncoderWeightsError: weights missing, unreadable or not matching the architecture.
     """
+    if architecture_only:
+        weights_path = None
     if kind == "efficientnet_lite0":
-        return EfficientNetLite0Encoder(weights_path, fine_tune=fine_tune)
+        return EfficientNetLite0Encoder(weights_path, fine_tune=fine_tune, random_init=architecture_only)
     if kind == "resnet18":
-        return ResNetEncoder(18, weights_path, fine_tune=fine_tune)
+        return ResNetEncoder(18, weights_path, fine_tune=fine_tune, random_init=architecture_only)
     if kind == "resnet50":
-        return ResNetEncoder(50, weights_path, fine_tune=fine_tune)
+        return ResNetEncoder(50, weights_path, fine_tune=fine_tune, random_init=architecture_only)
     if kind == "small_cnn":
         return SmallCNNEncoder(weights_path, fine_tune=fine_tune)
     raise ValueError(f"unknown encoder kind {kind!r}; valid kinds: {', '.join(ENCODER_KINDS)}")

@@ -81,8 +81,10 @@ def load_data(cfg: RepresentationTrainConfig) -> TrainData:
     return TrainData(images, train_seq, valid_seq)
 
 
-def build_model(cfg: RepresentationTrainConfig, n_foods: int) -> RepresentationModel:
-    enc = build_encoder(cfg.encoder.kind, weights_path=cfg.encoder.weights_path, fine_tune=cfg.encoder.fine_tune)
+def build_model(cfg: RepresentationTrainConfig, n_foods: int, architecture_only: bool = False) -> RepresentationModel:
+    """The model of ``cfg``; ``architecture_only`` skips reading pretrained weights (a checkpoint follows)."""
+    e = cfg.encoder
+    enc = build_encoder(e.kind, weights_path=e.weights_path, fine_tune=e.fine_tune, architecture_only=architecture_only)
     return RepresentationModel(enc, n_foods, cfg.model)
 
 
@@ -246,7 +248,7 @@ def load_trained(folder: str | Path) -> tuple[RepresentationModel, Representatio
     """A trained model (eval mode) from a checkpoint folder, with its config and JSON document."""
     doc = read_checkpoint(folder)
     cfg = RepresentationTrainConfig.model_validate(doc["config"]["train"])
-    model = build_model(cfg, len(doc["config"]["foods"]))
+    model = build_model(cfg, len(doc["config"]["foods"]), architecture_only=True)
     load_model_state(folder, model)
     model.eval()
     return model, cfg, doc

@@ -2,6 +2,7 @@
 
 imrl-run --backend sim [--policy expert|PATH] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
          [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
+         [--record PATH [--overwrite]]
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 
 from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run, load_safety
 from imrl_ctrl.executor import Policy
+from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.report import scoop_table, write_contact_sheet
 from imrl_ctrl.sim.expert import ScriptedExpert
 from imrl_ctrl.sim.foods import SceneError
@@ -43,7 +45,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, help="output folder (default runs/run-<time>)")
     p.add_argument("--no-images", action="store_true", help="skip the contact sheet (no rendering)")
+    p.add_argument("--record", type=Path, help="record the run's scoops (one demo each) to this HDF5 file")
+    p.add_argument("--overwrite", action="store_true", help="with --record: replace an existing file")
     return p
+
+
+def open_recording(args: argparse.Namespace, cfg: RunConfig, policy_desc: str) -> DemoWriter | None:
+    """The demo writer of ``--record`` (None without it); refuses an existing file unless --overwrite."""
+    if args.record is None:
+        if args.overwrite:
+            raise UsageError("--overwrite only applies to --record PATH")
+        return None
+    kwargs = {
+        "run": cfg.model_dump(mode="json"),
+        "bowl": load_bowl(cfg.bowl).model_dump(mode="json"),
+        "foods": {cfg.food: load_food(cfg.food).model_dump(mode="json")},
+        "robot": load_robot(cfg.robot).model_dump(mode="json"),
+        "safety": load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off",
+        "render_size_px": cfg.sim.render_size_px,
+        "policy": policy_desc,
+        "cameras": {"eye_in_hand_rgb": "wrist_cam", "env_rgb": "env_cam"},
+    }
+    return DemoWriter(args.record, env_args(kwargs), overwrite=args.overwrite)
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
@@ -87,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.safety != "off":
             load_safety(cfg.safety)  # a bad safety config is a usage error, before anything runs
         policy, policy_desc = make_policy(cfg)
-    except (ConfigError, UsageError) as err:
+        writer = open_recording(args, cfg, policy_desc)
+    except (ConfigError, UsageError, RecordingError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / datetime.datetime.now().strftime("run-%Y%m%d-%H%M%S")
@@ -107,15 +131,38 @@ def main(argv: list[str] | None = None) -> int:
 
     telemetry = Telemetry()
     bar = tqdm(total=cfg.scoops, desc="scoops", unit="scoop", dynamic_ncols=True)
+    recorder = RecordingPolicy(policy) if writer is not None else None
 
     def on_scoop(res: ScoopResult, sim_s: float) -> None:
         bar.set_postfix_str(f"last: {res.outcome}, {res.scooped_count} in spoon, sim {sim_s:.1f} s")
         bar.update(1)
+        steps = recorder.take() if recorder is not None else None
+        if writer is not None and steps is not None:
+            writer.add_demo(
+                steps,
+                fill_fraction=cfg.fill_fraction,
+                seed=cfg.seed,
+                result=res,
+                policy=cfg.policy,
+                scoop_index=res.index,
+            )
 
     try:
-        result = run_scoops(cfg, bowl, food, robot, policy, telemetry, frames=not args.no_images, on_scoop=on_scoop)
+        result = run_scoops(
+            cfg,
+            bowl,
+            food,
+            robot,
+            recorder or policy,
+            telemetry,
+            frames=not args.no_images,
+            masks=recorder is not None,
+            on_scoop=on_scoop,
+        )
     except SceneError as err:  # a scene that cannot be built from these parameters
         bar.close()
+        if writer is not None and writer.demos == 0:
+            writer.path.unlink(missing_ok=True)  # nothing was recorded: leave no empty file behind
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 2
     finally:
@@ -143,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             "robot": robot.model_dump(mode="json"),
             "safety": load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off",
         },
+        "record": {"path": str(writer.path), "demos": writer.demos, "samples": writer.samples} if writer else None,
         "files": {
             "telemetry": "telemetry.npz",
             "events": "events.jsonl",
@@ -163,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         + " (reasons in events.jsonl)"
     )
     print(f"wrote {out}/summary.json, telemetry.npz, events.jsonl" + (", contact_sheet.png" if sheet else ""))
+    if writer is not None:
+        print(f"recorded {writer.demos} demos ({writer.samples} samples) to {writer.path}")
     if result.fault:
         print(f"imrl-run: the run FAULTED: {result.fault}", file=sys.stderr)
         return 1

@@ -35,7 +35,10 @@ class SceneLabels:
 
 
 def surface_height_m(
-    positions_m: NDArray[np.float64], radii_m: NDArray[np.float64], bowl: BowlGeometry, bowl_origin_m: NDArray[np.float64]
+    positions_m: NDArray[np.float64],
+    radii_m: NDArray[np.float64],
+    bowl: BowlGeometry,
+    bowl_origin_m: NDArray[np.float64],
 ) -> float:
     """Height of the food surface above the inner bottom [m] (0 when the bowl is empty), from the
     particles still in the world: positions (N, 3) world [m], radii (N,) [m]; bowl origin (3,) [m]."""
@@ -47,7 +50,10 @@ def surface_height_m(
 
 
 def fullness_of(
-    positions_m: NDArray[np.float64], radii_m: NDArray[np.float64], bowl: BowlGeometry, bowl_origin_m: NDArray[np.float64]
+    positions_m: NDArray[np.float64],
+    radii_m: NDArray[np.float64],
+    bowl: BowlGeometry,
+    bowl_origin_m: NDArray[np.float64],
 ) -> float:
     """Fullness in [0, 1] of the particles still in the world (shapes as in ``surface_height_m``);
     what ``scene_labels`` reports, computable from a ``SimPrivileged`` without the World."""

@@ -1,0 +1,201 @@
+"""``imrl-record``: record demonstrations through the executor into an HDF5 file (robomimic layout).
+
+imrl-record [--config NAME|PATH] [--out PATH] [--policy expert] [--overwrite] [--smoke]
+
+Each demo is one scoop from a fresh bowl, run through the full executor and safety layer on
+simulated time (deterministic for its seed). The layout is documented in ``policies/demos.py``
+and the README. Exit 0 when every demo ran, 1 if the executor faulted in any (those demos are
+still recorded, with their outcome), 2 for usage/config errors, 130 on Ctrl-C (finished demos kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.cli.run import UsageError, make_policy
+from imrl_ctrl.config import (
+    BowlConfig,
+    ConfigError,
+    FoodConfig,
+    RecordConfig,
+    RobotConfig,
+    RunConfig,
+    load_bowl,
+    load_food,
+    load_record,
+    load_robot,
+    load_run,
+    load_safety,
+)
+from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
+from imrl_ctrl.sim.foods import SceneError
+
+SMOKE: dict[str, Any] = {"demos_per_food": 1, "render_size_px": 64}
+SMOKE_OUT = Path("data/demos-smoke.hdf5")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="imrl-record", description="Record scooping demonstrations to HDF5.")
+    p.add_argument("--config", default="default", help="record config: a name in configs/record/ or a YAML path")
+    p.add_argument("--out", type=Path, help="output HDF5 file (default: the config's out, data/demos.hdf5)")
+    p.add_argument("--policy", help="the demonstrating policy (default: the config's, 'expert')")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.add_argument(
+        "--smoke", action="store_true", help=f"1 demo per food at 64 px, to {SMOKE_OUT} unless --out (for tests)"
+    )
+    return p
+
+
+@dataclass(frozen=True)
+class DemoPlan:
+    """What demo ``index`` runs: demo ``demo_index`` of ``foods[food_index]``, its seed and fill."""
+
+    index: int
+    food: str
+    food_index: int
+    demo_index: int
+    seed: int
+    fill_fraction: float
+
+
+def plan_demos(cfg: RecordConfig) -> list[DemoPlan]:
+    """Every demo of the set, interleaved by food (demo N: i = N // len(foods), j = N % len(foods))."""
+    plans: list[DemoPlan] = []
+    for i in range(cfg.demos_per_food):
+        for j, food in enumerate(cfg.foods):
+            seed = cfg.demo_seed(j, i)
+            plans.append(DemoPlan(len(plans), food, j, i, seed, cfg.demo_fill(seed)))
+    return plans
+
+
+def resolve(args: argparse.Namespace) -> RecordConfig:
+    cfg = load_record(args.config)
+    overrides: dict[str, Any] = {**SMOKE} if args.smoke else {}
+    if args.policy is not None:
+        overrides["policy"] = args.policy
+    if args.out is not None:
+        overrides["out"] = args.out
+    elif args.smoke:
+        overrides["out"] = SMOKE_OUT
+    if overrides:
+        cfg = RecordConfig.model_validate({**cfg.model_dump(), **overrides})
+    return cfg
+
+
+def demo_run_config(base: RunConfig, cfg: RecordConfig, p: DemoPlan) -> RunConfig:
+    """The run config of one demo: one scoop of ``p.food`` from a fresh bowl, on simulated time."""
+    data = base.model_dump()
+    data.update(food=p.food, fill_fraction=p.fill_fraction, seed=p.seed, scoops=1, realtime=False)
+    data["sim"] = {**data["sim"], "render_size_px": cfg.render_size_px}
+    return RunConfig.model_validate(data)
+
+
+def _summary(cfg: RecordConfig, rows: list[tuple[str, int, bool]], writer: DemoWriter, seconds: float) -> str:
+    demos, samples, wins = Counter[str](), Counter[str](), Counter[str]()
+    for food, T, success in rows:
+        demos[food] += 1
+        samples[food] += T
+        wins[food] += int(success)
+    head = f"{'food':<12}{'demos':>7}{'samples':>9}{'successes':>11}"
+    lines = [head, "-" * len(head)]
+    for food in [*cfg.foods, "total"]:
+        d = sum(demos.values()) if food == "total" else demos[food]
+        s = sum(samples.values()) if food == "total" else samples[food]
+        w = sum(wins.values()) if food == "total" else wins[food]
+        if food == "total":
+            lines.append("-" * len(head))
+        lines.append(f"{food:<12}{d:>7}{s:>9}{w:>6} ({100 * w / d if d else 0:3.0f}%)")
+    size_mb = writer.size_bytes / 1e6
+    per = seconds / len(rows) if rows else float("nan")
+    lines.append(
+        f"wrote {writer.path}: {writer.demos} demos, {writer.samples} samples, {size_mb:.1f} MB, "
+        f"{seconds:.0f} s ({per:.1f} s per demo)"
+    )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = resolve(args)
+        bowl: BowlConfig = load_bowl(cfg.bowl)
+        foods: dict[str, FoodConfig] = {name: load_food(name) for name in cfg.foods}
+        robot: RobotConfig = load_robot(cfg.robot)
+        safety = load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off"
+        base = load_run(cfg.run, {"bowl": cfg.bowl, "policy": cfg.policy, "robot": cfg.robot, "safety": cfg.safety})
+        _, policy_desc = make_policy(base)
+        plans = plan_demos(cfg)
+        kwargs = {
+            "record": cfg.model_dump(mode="json"),
+            "run": base.model_dump(mode="json"),
+            "bowl": bowl.model_dump(mode="json"),
+            "foods": {n: f.model_dump(mode="json") for n, f in foods.items()},
+            "robot": robot.model_dump(mode="json"),
+            "safety": safety,
+            "render_size_px": cfg.render_size_px,
+            "policy": policy_desc,
+            "cameras": {"eye_in_hand_rgb": "wrist_cam", "env_rgb": "env_cam"},
+            "demo_seed": "seed * 1_000_000 + 1_000 * food_index + demo_index",
+            "demos": [asdict(p) for p in plans],
+        }
+        writer = DemoWriter(cfg.out, env_args(kwargs), overwrite=args.overwrite)
+    except (ConfigError, UsageError, RecordingError) as err:
+        print(f"imrl-record: error: {err}", file=sys.stderr)
+        return 2
+    print(f"imrl-record: policy {policy_desc}")
+    print(
+        f"imrl-record: {len(plans)} demos ({cfg.demos_per_food} each of {', '.join(cfg.foods)}) in {bowl.name}, "
+        f"fill {cfg.fill_range[0]:.2f}-{cfg.fill_range[1]:.2f}, {cfg.render_size_px} px, seed {cfg.seed} -> {cfg.out}"
+    )
+    from tqdm import tqdm
+
+    from imrl_ctrl.episode import run_scoops  # heavy imports after the arguments are checked
+    from imrl_ctrl.telemetry import Telemetry
+
+    rows: list[tuple[str, int, bool]] = []
+    faults = 0
+    t0 = time.perf_counter()
+    bar = tqdm(plans, desc="demos", unit="demo", dynamic_ncols=True)
+    try:
+        for p in bar:
+            run_cfg = demo_run_config(base, cfg, p)
+            rec = RecordingPolicy(make_policy(run_cfg)[0])
+            res = run_scoops(run_cfg, bowl, foods[p.food], robot, rec, Telemetry(), frames=False, masks=True)
+            steps = rec.take()
+            scoop = res.scoops[0] if res.scoops else None
+            if res.fault:
+                faults += 1
+                tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): executor FAULTED: {res.fault}")
+            if steps is None:
+                tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): no step recorded, skipped")
+                continue
+            writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy)
+            success = bool(scoop and scoop.success)
+            rows.append((p.food, steps.num_samples, success))
+            outcome = scoop.outcome if scoop else "unscored"
+            bar.set_postfix_str(f"last: {p.food} {outcome}, {steps.num_samples} steps")
+    except KeyboardInterrupt:
+        bar.close()
+        print(_summary(cfg, rows, writer, time.perf_counter() - t0))
+        print(f"imrl-record: interrupted; the {writer.demos} finished demos are kept in {writer.path}", file=sys.stderr)
+        return 130
+    except SceneError as err:  # a scene that cannot be built from these parameters
+        bar.close()
+        print(f"imrl-record: error: {err} (the {writer.demos} finished demos are kept)", file=sys.stderr)
+        return 2
+    bar.close()
+    print(_summary(cfg, rows, writer, time.perf_counter() - t0))
+    if faults:
+        print(f"imrl-record: the executor FAULTED in {faults} demos (recorded with their outcome)", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

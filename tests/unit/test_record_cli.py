@@ -1,0 +1,86 @@
+"""imrl-record and imrl-run --record error paths: one line on stderr and exit code 2, before any
+simulation; an existing output file is never touched without --overwrite."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from imrl_ctrl.cli.record import main as record_main
+from imrl_ctrl.cli.record import plan_demos
+from imrl_ctrl.cli.run import main as run_main
+from imrl_ctrl.config import RecordConfig, load_record
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+
+
+def _fails(main, argv: list[str], capsys: pytest.CaptureFixture[str], prog: str = "imrl-record") -> str:  # type: ignore[no-untyped-def]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.startswith(f"{prog}: error: ")
+    assert len(err.strip().splitlines()) == 1
+    assert not Path("data").exists() and not Path("runs").exists()
+    return err
+
+
+def _config(tmp_path: Path, text: str) -> str:
+    p = tmp_path / "rec.yaml"
+    p.write_text(text)
+    return str(p)
+
+
+def test_unknown_key_names_it_and_the_valid_ones(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(record_main, ["--config", _config(tmp_path, "demos_per_fod: 3\n")], capsys)
+    assert "'demos_per_fod'" in err and "demos_per_food" in err and "valid keys" in err
+
+
+def test_unknown_food_lists_the_valid_ones(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(record_main, ["--config", _config(tmp_path, "foods: [cereal, pasta]\n")], capsys)
+    assert "pasta" in err and "jello" in err
+
+
+@pytest.mark.parametrize("text", ["fill_range: [0.7, 0.3]\n", "fill_range: [0.0, 0.5]\n", "foods: [water, water]\n"])
+def test_bad_values(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> None:
+    _fails(record_main, ["--config", _config(tmp_path, text)], capsys)
+
+
+def test_unknown_config_name(capsys: pytest.CaptureFixture[str]) -> None:
+    assert "valid names: default" in _fails(record_main, ["--config", "paper"], capsys)
+
+
+def test_a_policy_checkpoint_is_refused_for_now(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert "no such file" in _fails(record_main, ["--policy", str(tmp_path / "p.pt")], capsys)
+
+
+def test_an_existing_output_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demos.hdf5"
+    out.write_bytes(b"old")
+    err = _fails(record_main, ["--out", str(out), "--smoke"], capsys)
+    assert "exists" in err and "--overwrite" in err
+    assert out.read_bytes() == b"old"
+
+
+def test_imrl_run_record_refuses_an_existing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demos.hdf5"
+    out.write_bytes(b"old")
+    err = _fails(run_main, ["--record", str(out), "--no-images"], capsys, prog="imrl-run")
+    assert "--overwrite" in err and out.read_bytes() == b"old"
+    assert "--record" in _fails(run_main, ["--overwrite"], capsys, prog="imrl-run")
+
+
+def test_the_default_set_is_the_papers() -> None:
+    cfg = load_record("default")
+    plans = plan_demos(cfg)
+    assert cfg.bowl == "white_circular" and len(plans) == 30
+    assert {f: sum(p.food == f for p in plans) for f in cfg.foods} == {"cereal": 10, "jello": 10, "water": 10}
+    assert [p.food for p in plans[:4]] == ["cereal", "jello", "water", "cereal"]  # interleaved
+    assert len({p.seed for p in plans}) == 30
+    assert plans[4].seed == cfg.demo_seed(1, 1) == 1_001
+    assert all(0.35 <= p.fill_fraction <= 0.7 for p in plans)
+    assert plan_demos(RecordConfig(seed=1))[0].seed == 1_000_000
+    assert [p.fill_fraction for p in plans] == [p.fill_fraction for p in plan_demos(load_record("default"))]

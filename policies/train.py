@@ -76,7 +76,7 @@ def load_data(cfg: RepresentationTrainConfig) -> TrainData:
         train_seq = load_sequences(d.demos, "train")
         try:
             valid_seq = load_sequences(d.demos, "valid")
-        except DataError:
+        except DataError:  # no valid demo in the file: frame order is then reported on the training demos
             valid_seq = None
     return TrainData(images, train_seq, valid_seq)
 
@@ -140,9 +140,18 @@ def evaluate(model: RepresentationModel, data: TrainData, cfg: RepresentationTra
         "property_knn_acc": knn_accuracy(e_train["z_vp"], train.property, e_test["z_vp"], test.property),
         "fullness_mae": float(np.mean(np.abs(e_test["fullness"] - test.fullness))),
     }
-    if data.valid_seq is not None:
-        m["frame_order_acc"] = frame_order_accuracy(model, data.valid_seq, cfg.model.temporal_frames, size, 12345)
     return m
+
+
+def evaluate_order(model: RepresentationModel, data: TrainData, cfg: RepresentationTrainConfig) -> dict[str, float]:
+    """Frame-order accuracy on the valid demos (``heldout_``), or on the training demos (``train_``)
+    when the file has no valid demo (e.g. the 3 demos of a smoke recording)."""
+    n, size = cfg.model.temporal_frames, cfg.encoder.input_size_px
+    if data.valid_seq is not None:
+        return {"heldout_frame_order_acc": frame_order_accuracy(model, data.valid_seq, n, size, 12345)}
+    if data.train_seq is not None:
+        return {"train_frame_order_acc": frame_order_accuracy(model, data.train_seq, n, size, 12345)}
+    return {}
 
 
 @dataclass
@@ -154,6 +163,12 @@ class TrainResult:
 
 def _config_doc(cfg: RepresentationTrainConfig, data: TrainData) -> dict[str, Any]:
     return {"train": cfg.model_dump(mode="json"), "foods": list(data.images.foods), "properties": list(PROPERTIES)}
+
+
+def _without_epochs(doc: dict[str, Any]) -> dict[str, Any]:
+    d = json.loads(json.dumps(doc))
+    d["train"]["optim"].pop("epochs", None)
+    return d
 
 
 def train_representation(
@@ -181,8 +196,11 @@ def train_representation(
     start = 0
     if resume:
         doc = read_checkpoint(ckpt)
-        if doc["config"] != _config_doc(cfg, data):
-            raise CheckpointError(f"{ckpt} was trained with another config or data; resume with the same ones")
+        if _without_epochs(doc["config"]) != _without_epochs(_config_doc(cfg, data)):
+            raise CheckpointError(
+                f"{ckpt} was trained with another config or data; resume with the same ones (only optim.epochs may "
+                "change, to train longer)"
+            )
         load_model_state(ckpt, model)
         load_optimizer_state(ckpt, opt, doc)
         history = list(doc["meta"]["history"])
@@ -224,6 +242,7 @@ def train_representation(
         row: dict[str, Any] = {"epoch": epoch + 1, **{k: v / steps for k, v in sums.items()}}
         row["train_seconds"] = time.perf_counter() - te
         row.update({f"heldout_{k}": v for k, v in evaluate(model, data, cfg).items()})
+        row.update(evaluate_order(model, data, cfg))
         history.append(row)
         log("  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
         _write_csv(out / "metrics.csv", history)

@@ -28,6 +28,22 @@ SMOKE: dict[str, Any] = {
 }
 
 
+def smoke_data(out: Path) -> dict[str, Any]:
+    """--smoke renders its own tiny data into OUT/smoke_data (reused when there): the smoke food
+    images (imrl-food-images --smoke) and 3 demonstrations (imrl-record --smoke)."""
+    from imrl_ctrl.cli.food_images import main as food_images_main
+    from imrl_ctrl.cli.record import main as record_main
+
+    d = out / "smoke_data"
+    images, demos = d / "food_images.hdf5", d / "demos.hdf5"
+    for path, make in ((images, food_images_main), (demos, record_main)):
+        if not path.exists():
+            print(f"imrl-train: --smoke: rendering {path}")
+            if make(["--smoke", "--out", str(path)]) != 0:
+                raise ConfigError(f"--smoke could not render {path} (see the message above)")
+    return {"data.food_images": str(images), "data.demos": str(demos), "data.real_photos_csv": None}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-train", description="Train an IMRL policy stage.")
     p.add_argument("--stage", choices=["representation"], required=True, help="which stage to train")
@@ -82,18 +98,19 @@ def main(argv: list[str] | None = None) -> int:
     from policies.config import RepresentationTrainConfig
 
     path = _resolve_config_path(args.stage, args.config)
+    out = args.out or Path("runs") / datetime.datetime.now().strftime(f"{args.stage}-%Y%m%d-%H%M%S")
     try:
         if not path.is_file():
             raise ConfigError(f"config {path} does not exist; shipped: configs/policy/{args.stage}.yaml")
         data = read_yaml(path)[1] or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping of keys to values")
-        data = apply_overrides(data, {**(SMOKE if args.smoke else {}), **parse_sets(args.set)})
+        sets = parse_sets(args.set)
+        data = apply_overrides(data, {**SMOKE, **smoke_data(out), **sets} if args.smoke else sets)
         cfg = parse_model(RepresentationTrainConfig, data, str(path))
     except ConfigError as err:
         print(f"imrl-train: error: {err}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / datetime.datetime.now().strftime(f"{args.stage}-%Y%m%d-%H%M%S")
     from policies.checkpoint import CheckpointError
     from policies.data import DataError
     from policies.encoders import EncoderWeightsError

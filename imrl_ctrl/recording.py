@@ -54,7 +54,7 @@ class DemoSteps:
     joint_vel: (T, 6) [rad/s]; actions: (T, 6) [rad]; phase: T names; eye_in_hand_food_mask,
     env_food_mask: (T, H, W) bool; scoop_point: (T, 2) float32 normalised (x, y), NaN where
     invalid; scoop_point_valid: (T,) bool; fullness: (T,) float32 in [0, 1]; food, property,
-    bowl: the scene's labels (from the simulator).
+    bowl: the scene's labels (from the simulator); done: the last step's target said done.
     """
 
     t: NDArray[np.float64]

@@ -63,7 +63,7 @@ class AugmentConfig(_Strict):
 
 
 class DataConfig(_Strict):
-    food_images: str = Field(default="data/food_images.hdf5", description="imrl-food-images output")
+    food_images: str | None = Field(default="data/food_images.hdf5", description="imrl-food-images output")
     demos: str | None = Field(default="data/demos.hdf5", description="imrl-record output (temporal loss)")
     real_photos_csv: str | None = Field(default=None, description="CSV file,food_type,property,fullness")
     real_photos_heldout_fraction: float = Field(default=0.2, ge=0.0, lt=1.0)

@@ -35,7 +35,7 @@ optim:
   properties_per_batch: 4      # P x K batches for the triplet loss
   images_per_property: 8
   sequences_per_batch: 4
-  lr: 3.0e-4
+  lr: 1.0e-3
   encoder_lr_scale: 0.3
   weight_decay: 1.0e-4
   seed: 0

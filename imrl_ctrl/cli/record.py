@@ -88,12 +88,12 @@ def resolve(args: argparse.Namespace) -> RecordConfig:
     return cfg
 
 
-def demo_run_config(base: RunConfig, cfg: RecordConfig, p: DemoPlan) -> RunConfig:
-    """The run config of one demo: one scoop of ``p.food`` from a fresh bowl, on simulated time."""
-    data = base.model_dump()
-    data.update(food=p.food, fill_fraction=p.fill_fraction, seed=p.seed, scoops=1, realtime=False)
-    data["sim"] = {**data["sim"], "render_size_px": cfg.render_size_px}
-    return RunConfig.model_validate(data)
+def demo_run_config(base: RunConfig, p: DemoPlan) -> RunConfig:
+    """The run config of one demo: ``base`` (one scoop, simulated time, the record's render size)
+    with the demo's food, fill fraction and seed."""
+    return RunConfig.model_validate(
+        {**base.model_dump(), "food": p.food, "fill_fraction": p.fill_fraction, "seed": p.seed}
+    )
 
 
 def _summary(cfg: RecordConfig, rows: list[tuple[str, int, bool]], writer: DemoWriter, seconds: float) -> str:
@@ -128,7 +128,20 @@ def main(argv: list[str] | None = None) -> int:
         foods: dict[str, FoodConfig] = {name: load_food(name) for name in cfg.foods}
         robot: RobotConfig = load_robot(cfg.robot)
         safety = load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off"
-        base = load_run(cfg.run, {"bowl": cfg.bowl, "policy": cfg.policy, "robot": cfg.robot, "safety": cfg.safety})
+        base = load_run(
+            cfg.run,
+            {
+                "bowl": cfg.bowl,
+                "policy": cfg.policy,
+                "robot": cfg.robot,
+                "safety": cfg.safety,
+                "scoops": 1,
+                "realtime": False,
+            },
+        )
+        base = RunConfig.model_validate(
+            {**base.model_dump(), "sim": {**base.sim.model_dump(), "render_size_px": cfg.render_size_px}}
+        )
         _, policy_desc = make_policy(base)
         plans = plan_demos(cfg)
         kwargs = {
@@ -164,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(plans, desc="demos", unit="demo", dynamic_ncols=True)
     try:
         for p in bar:
-            run_cfg = demo_run_config(base, cfg, p)
+            run_cfg = demo_run_config(base, p)
             rec = RecordingPolicy(make_policy(run_cfg)[0])
             res = run_scoops(run_cfg, bowl, foods[p.food], robot, rec, Telemetry(), frames=False, masks=True)
             steps = rec.take()

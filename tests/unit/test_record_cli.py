@@ -84,3 +84,46 @@ def test_the_default_set_is_the_papers() -> None:
     assert all(0.35 <= p.fill_fraction <= 0.7 for p in plans)
     assert plan_demos(RecordConfig(seed=1))[0].seed == 1_000_000
     assert [p.fill_fraction for p in plans] == [p.fill_fraction for p in plan_demos(load_record("default"))]
+
+
+def test_ctrl_c_keeps_the_finished_demos(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The loop without a simulation: a fake run_scoops drives the recorder; Ctrl-C in the third demo."""
+    from types import SimpleNamespace
+
+    from test_demo_files import _Counting, _obs  # type: ignore[import-not-found]
+
+    import imrl_ctrl.episode
+    from imrl_ctrl.cli import record as record_cli
+    from policies.demos import DemoFile
+
+    calls: list[float] = []
+
+    def fake_run_scoops(cfg, bowl, food, robot, policy, telemetry, **kw):  # type: ignore[no-untyped-def]
+        assert kw["masks"] is True and policy.needs_frames
+        calls.append(cfg.fill_fraction)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        policy.reset(seed=cfg.seed)
+        for k in range(6):
+            policy.act(_obs(0.1 * k))
+        scoop = SimpleNamespace(success=len(calls) == 1, outcome="success" if len(calls) == 1 else "spilled")
+        scoop.scooped_count = 2
+        return SimpleNamespace(scoops=[scoop], fault=None)
+
+    monkeypatch.setattr(imrl_ctrl.episode, "run_scoops", fake_run_scoops)
+    real = record_cli.make_policy
+    monkeypatch.setattr(record_cli, "make_policy", lambda cfg: (_Counting(), real(cfg)[1]))
+    out = tmp_path / "d.hdf5"
+    assert record_cli.main(["--out", str(out)]) == 130
+    io = capsys.readouterr()
+    assert "interrupted" in io.err and "2 finished demos" in io.err
+    assert "total" in io.out and "samples" in io.out
+    plans = plan_demos(load_record("default"))
+    assert calls == [p.fill_fraction for p in plans[:3]]
+    with DemoFile(out) as f:
+        assert f.demos() == ["demo_0", "demo_1"] and f.demos("success") == ["demo_0"]
+        assert [f.demo_attrs(n)["food"] for n in f.demos()] == ["jello", "jello"]  # the fake observation's food
+        assert [f.demo_attrs(n)["seed"] for n in f.demos()] == [plans[0].seed, plans[1].seed]
+        assert f.demo("demo_0").num_samples == 3

@@ -3,7 +3,9 @@
 This project's reading of the paper (its code and equations were not published):
 
 - **Visual semantics**: ``z_vp`` = an L2-normalised projection of the encoder features; a linear
-  food-type head on ``z_vp`` is trained with cross-entropy (L_CE).
+  food-type head on the projection before normalisation is trained with cross-entropy (L_CE). (On
+  the unit-norm vector itself the logits are bounded by the head's weight norm and L_CE learned
+  several times slower.)
 - **Physical properties**: the same ``z_vp`` is trained with a triplet loss (L_tri) with the L2
   distance and margin alpha: anchor and positive share a physical property, the negative does not.
   Mining (``batch_hard``, the default, Hermans et al. 2017): batches are P properties x K images;
@@ -61,6 +63,11 @@ class RepresentationModel(nn.Module):
     def z_vp(self, f: torch.Tensor) -> torch.Tensor:
         """Visual-physical embedding (B, z_vp_dim), unit L2 norm."""
         return F.normalize(self.vp_proj(f), dim=-1)
+
+    def food_logits(self, f: torch.Tensor) -> torch.Tensor:
+        """Food-type logits (B, n_foods), from the visual-physical projection before normalisation."""
+        out: torch.Tensor = self.food_head(self.vp_proj(f))
+        return out
 
     def z_u(self, f: torch.Tensor) -> torch.Tensor:
         """Temporal-dynamics embedding (B, z_u_dim)."""
@@ -141,12 +148,10 @@ def compute_losses(
         if images is None:
             raise ValueError("the CE, triplet and fullness terms need a batch of labelled food images")
         f = model.features(images)
-        if cfg.ce.enabled or cfg.triplet.enabled:
-            z = model.z_vp(f)
-            if cfg.ce.enabled and food is not None:
-                terms["ce"] = F.cross_entropy(model.food_head(z), food)
-            if cfg.triplet.enabled and prop is not None:
-                terms["triplet"] = triplet_loss(z, prop, cfg.triplet.margin, cfg.triplet.mining)
+        if cfg.ce.enabled and food is not None:
+            terms["ce"] = F.cross_entropy(model.food_logits(f), food)
+        if cfg.triplet.enabled and prop is not None:
+            terms["triplet"] = triplet_loss(model.z_vp(f), prop, cfg.triplet.margin, cfg.triplet.mining)
         if cfg.fullness.enabled and fullness is not None:
             terms["fullness"] = F.mse_loss(model.fullness(f), fullness)
     if cfg.temporal.enabled:

@@ -109,7 +109,7 @@ def embed(model: RepresentationModel, images: np.ndarray, size_px: int) -> dict[
         z = model.z_vp(f)
         out["features"].append(f.numpy())
         out["z_vp"].append(z.numpy())
-        out["food_logits"].append(model.food_head(z).numpy())
+        out["food_logits"].append(model.food_logits(f).numpy())
         out["fullness"].append(model.fullness(f).numpy())
     return {k: np.concatenate(v) for k, v in out.items()}
 

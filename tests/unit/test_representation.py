@@ -85,7 +85,7 @@ def test_all_terms_computed_and_weighted() -> None:
     assert set(out.terms) == {"ce", "triplet", "temporal", "fullness"}
     t = out.terms
     expected = 2.0 * t["ce"] + t["triplet"] + t["temporal"] + 0.5 * t["fullness"]
-    assert float(out.total) == pytest.approx(expected, rel=1e-5)
+    assert float(out.total.detach()) == pytest.approx(expected, rel=1e-5)
 
 
 def test_disabled_terms_are_skipped_and_need_no_inputs() -> None:

@@ -30,7 +30,7 @@ data:
   real_photos_csv: null                # or a CSV file,food_type,property,fullness of real photos
   real_photos_heldout_fraction: 0.2
 optim:
-  epochs: 8
+  epochs: 10
   steps_per_epoch: null        # null: one pass over the training images per epoch
   properties_per_batch: 4      # P x K batches for the triplet loss
   images_per_property: 8

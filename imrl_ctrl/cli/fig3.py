@@ -16,10 +16,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from policies.data import FoodImages
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,8 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def scores(
-    train_emb: NDArray[np.float64], test_emb: NDArray[np.float64], train: Any, test: Any
+    train_emb: NDArray[np.float64], test_emb: NDArray[np.float64], train: FoodImages, test: FoodImages
 ) -> dict[str, float]:
+    """5-NN accuracy (training images as the reference) and silhouette of the held-out images."""
     from policies.embedding_metrics import knn_accuracy, silhouette
 
     return {
@@ -46,7 +50,7 @@ def scores(
     }
 
 
-def plot(path: Path, panels: list[tuple[str, NDArray[np.float64]]], test: Any, foods: tuple[str, ...]) -> None:
+def plot(path: Path, panels: list[tuple[str, NDArray[np.float64]]], test: FoodImages, foods: tuple[str, ...]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -15,7 +15,7 @@ import numpy as np
 from imrl_ctrl.config import ConfigError, FoodImagesConfig, load_bowl, load_food, load_food_images, load_robot
 
 SMOKE = {
-    "foods": ["cereal", "water", "jello", "mixed_beans"],
+    "foods": ["cereal", "water", "jello", "soup"],  # one food of each physical property
     "bowls": ["white_circular", "small_blue_circular"],
     "fill_fractions": [0.3, 0.6],
     "views_per_scene": 2,

@@ -24,7 +24,7 @@ The file (HDF5, read by ``policies.data.FoodImageSet`` with h5py alone)::
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -193,20 +193,17 @@ def generate(
 ) -> int:
     """Render every scene of ``cfg`` into ``out``; returns the number of images."""
     jobs = plan_scenes(cfg)
-    foods = sorted({j.food for j in jobs}, key=[j.food for j in jobs].index)
-    bowls = sorted({j.bowl for j in jobs}, key=[j.bowl for j in jobs].index)
+    foods = list(dict.fromkeys(j.food for j in jobs))
+    bowls = list(dict.fromkeys(j.bowl for j in jobs))
     props = {f: load_food(f).property for f in foods}
     writer = FoodImageWriter(out, cfg, foods, bowls)
     try:
-        for scene in _render_all(cfg, robot, jobs):
-            writer.append(scene, props[scene.job.food])
+        for job in jobs:
+            scene = render_scene(cfg, robot, job)
+            writer.append(scene, props[job.food])
             if on_scene is not None:
                 on_scene(scene)
     finally:
         writer.close(complete=writer.count == len(jobs) * cfg.views_per_scene)
     return writer.count
 
-
-def _render_all(cfg: FoodImagesConfig, robot: RobotConfig, jobs: list[SceneJob]) -> Iterator[SceneImages]:
-    for job in jobs:
-        yield render_scene(cfg, robot, job)

@@ -22,7 +22,7 @@ from policies.segmentation import (
 from policies.segmentation_sam import SamSegmenter, choose_food_mask
 
 SMOKE_FLOOR = 0.65
-"""Mean IoU floor on the 48-px smoke renders (measured 0.753 on 32 images; the segmenter is tuned at 128 px)."""
+"""Mean IoU floor on the 48-px smoke renders (measured 0.756 on 32 images; the segmenter is tuned at 128 px)."""
 
 
 def _ellipse(shape: tuple[int, int], cy: float, cx: float, ry: float, rx: float) -> np.ndarray:

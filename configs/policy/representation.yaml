@@ -14,7 +14,7 @@ losses:                        # total = sum of weight * term over the enabled t
   ce: {enabled: true, weight: 1.0}
   triplet: {enabled: true, weight: 1.0, margin: 0.2, mining: batch_hard}
   temporal: {enabled: true, weight: 0.5}
-  fullness: {enabled: true, weight: 5.0}   # MSE of a [0, 1] quantity is small: weighted up
+  fullness: {enabled: true, weight: 20.0}  # MSE of a [0, 1] quantity is small: at 5, held-out MAE 0.118 vs 0.099
 augment:                       # the paper's: random centre crop, horizontal flip, colour jitter, Gaussian blur
   crop_scale: [0.75, 1.0]
   hflip: 0.5

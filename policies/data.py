@@ -20,9 +20,7 @@ from numpy.typing import NDArray
 from torchvision.transforms.v2 import functional as TF  # noqa: N812
 
 from policies.config import AugmentConfig
-
-PROPERTIES = ("granular", "liquid", "semi_solid", "mixture")
-FOOD_IMAGES_FORMAT = "imrl-food-images/1"
+from policies.vocab import FOOD_IMAGES_FORMAT, PROPERTIES
 
 
 class DataError(ValueError):

@@ -37,9 +37,7 @@ from imrl_ctrl.config import FoodImagesConfig, RobotConfig, available, load_bowl
 from imrl_ctrl.sim.cameras import Cameras
 from imrl_ctrl.sim.labels import scene_labels
 from imrl_ctrl.sim.scene import SceneSpec, World
-
-FORMAT = "imrl-food-images/1"
-PROPERTIES = ("granular", "liquid", "semi_solid", "mixture")
+from policies.vocab import FOOD_IMAGES_FORMAT, PROPERTIES
 
 
 @dataclass(frozen=True)
@@ -140,7 +138,7 @@ class FoodImageWriter:
         self.foods, self.bowls = foods, bowls
         s = cfg.size_px
         self._f = h5py.File(path, "w")
-        self._f.attrs["format"] = FORMAT
+        self._f.attrs["format"] = FOOD_IMAGES_FORMAT
         self._f.attrs["foods"] = json.dumps(foods)
         self._f.attrs["properties"] = json.dumps(list(PROPERTIES))
         self._f.attrs["bowls"] = json.dumps(bowls)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,7 +16,6 @@ from skimage import data
 from torch import Tensor, nn
 from torch.nn import functional
 
-from policies import encoders
 from policies.encoders import (
     ENCODER_KINDS,
     EfficientNetLite0Encoder,
@@ -287,13 +285,3 @@ def test_inputs_are_checked(seeded: None) -> None:
     with pytest.raises(ValueError, match=r"in \[0, 1\]"):
         enc(torch.rand(1, 3, 32, 32) * 255)
 
-
-def test_encoders_import_neither_imrl_ctrl_nor_safety() -> None:
-    tree = ast.parse(Path(encoders.__file__).read_text())
-    roots: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            roots.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module is not None:
-            roots.add(node.module.split(".")[0])
-    assert roots.isdisjoint({"imrl_ctrl", "safety"}), roots

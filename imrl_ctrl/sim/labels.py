@@ -72,22 +72,15 @@ def fullness_of(
     return fullness(surface_height_m(positions_m, radii_m, bowl, bowl_origin_m), depth)
 
 
-def food_surface_height_m(world: World) -> float:
-    """Height of the food surface above the inner bottom [m] (0 when the bowl is empty)."""
-    a = world.active
-    return surface_height_m(world.particle_positions()[a], world.particles.radii_m[a], world.bowl, world.bowl_origin_m)
-
-
 def scene_labels(world: World) -> SceneLabels:
     """The labels of the world as it is now."""
-    pos = world.particle_positions()
-    inside = in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
-    depth = world.bowl.rim_height_m - world.bowl.inner_bottom_z_m
+    a = world.active
+    pos, radii = world.particle_positions()[a], world.particles.radii_m[a]
     return SceneLabels(
         food=world.scene.food.name,
         property=world.scene.food.property,
         bowl=world.scene.bowl.name,
-        fullness=fullness(food_surface_height_m(world), depth),
+        fullness=fullness_of(pos, radii, world.bowl, world.bowl_origin_m),
         fill_fraction=world.scene.fill_fraction,
-        particles=int(inside.sum()),
+        particles=int(in_bowl(pos, radii, world.bowl, world.bowl_origin_m).sum()),
     )

@@ -272,7 +272,7 @@ class RunConfig(_Strict):
     """A whole ``imrl-run`` (configs/run/default.yaml); CLI flags override its fields."""
 
     backend: Literal["sim"] = "sim"
-    policy: str = "expert"
+    policy: str = Field(default="bundled", description="'bundled', 'expert', or a policy folder imrl-train wrote")
     bowl: str = "white_circular"
     food: str = "cereal"
     fill_fraction: float = Field(default=0.5, gt=0.0, le=0.9)

@@ -29,11 +29,8 @@ from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.types import JointTarget, Observation
 from policies.demos import LAYOUT_VERSION, OBS_KEYS, demo_name
-from policies.geometry import EmptyMaskError, scoop_point
+from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 
-#: the scoop point's neighbourhood side and boundary margin on the env-camera mask [px]
-SCOOP_POINT_R_PX = 9
-SCOOP_POINT_M_PX = 4.0
 #: every VALID_EVERY-th demo (index N with N % VALID_EVERY == VALID_EVERY - 1) is in mask/valid
 VALID_EVERY = 10
 

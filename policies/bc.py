@@ -7,8 +7,13 @@ fit is tight: that is normal). Actions are normalised (``ActionNorm``) before th
 the statistics travel with the checkpoint. At run time the action is deterministic, the mean of
 the most likely mode, or sampled.
 
-This module holds the head, its loss and the action statistics; the policy network on the
-representation, BC training and the runtime Policy are the BC stage's (not built yet).
+``BCNet`` is the policy network on IMRL's representation. Per step it sees the encoder features of
+the last k eye-in-hand frames and of the environment frame, the scoop point (x*, y*) and the last k
+joint positions (and, optionally, the time since the scoop's first step). Each frame's
+z = [z_vp, z_u, l] comes from the representation model's heads, which are fine-tuned by the BC loss;
+the image trunk stays at its representation-stage weights (``policies.bc_train`` caches its
+features). Two outputs: the mixture over the next joint target (as a delta from the current joint
+positions by default), and the scoop's progress in [0, 1], which says when the scoop is done.
 """
 
 from __future__ import annotations
@@ -19,6 +24,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
+
+from policies.config import BCModelConfig
+from policies.encoders import Encoder
+from policies.representation import RepresentationModel
 
 
 @dataclass(frozen=True)
@@ -92,3 +101,117 @@ class ActionNorm:
 
     def denormalize(self, a: torch.Tensor) -> torch.Tensor:
         return a * self.std + self.mean
+
+
+def frame_z_dim(z_vp_dim: int, z_u_dim: int) -> int:
+    """Size of one frame's z without the scoop point: z_vp, z_u and the fullness l."""
+    return z_vp_dim + z_u_dim + 1
+
+
+@dataclass(frozen=True)
+class BCOutput:
+    """The network's outputs: the mixture over normalised actions and the progress logit (B,)."""
+
+    mixture: Mixture
+    progress_logit: torch.Tensor
+
+
+class BCNet(nn.Module):
+    """z-heads + MLP + GMM head. The z heads are the representation model's (``vp_proj``, ``u_proj``,
+    ``fullness_head``), passed in and owned here so that BC fine-tunes them.
+
+    Normalisation statistics are buffers (they are saved with the weights): ``q_mean``, ``q_std`` (6,)
+    [rad] of the joint inputs, ``act_mean``, ``act_std`` (6,) [rad] of the actions, ``t_scale`` [s].
+    """
+
+    q_mean: torch.Tensor
+    q_std: torch.Tensor
+    act_mean: torch.Tensor
+    act_std: torch.Tensor
+    t_scale: torch.Tensor
+
+    def __init__(
+        self,
+        heads: nn.ModuleDict,
+        feat_dim: int,
+        z_vp_dim: int,
+        z_u_dim: int,
+        frames: int,
+        hidden: tuple[int, ...],
+        modes: int,
+        min_std: float,
+        time_input: bool,
+        action_dim: int = 6,
+    ) -> None:
+        super().__init__()
+        for key in ("vp_proj", "u_proj", "fullness_head"):
+            if key not in heads:
+                raise ValueError(f"BCNet needs the representation head {key!r}")
+        self.heads = heads
+        self.frames, self.time_input, self.action_dim, self.feat_dim = frames, time_input, action_dim, feat_dim
+        zf = frame_z_dim(z_vp_dim, z_u_dim)
+        in_dim = frames * zf + zf + 2 + frames * action_dim + (1 if time_input else 0)
+        layers: list[nn.Module] = []
+        d = in_dim
+        for h in hidden:
+            layers += [nn.Linear(d, h), nn.ReLU()]
+            d = h
+        self.mlp = nn.Sequential(*layers)
+        self.gmm = GMMHead(d, action_dim, modes, min_std)
+        self.progress = nn.Linear(d, 1)
+        for name in ("q_mean", "act_mean"):
+            self.register_buffer(name, torch.zeros(action_dim))
+        for name in ("q_std", "act_std"):
+            self.register_buffer(name, torch.ones(action_dim))
+        self.register_buffer("t_scale", torch.ones(()))
+
+    def frame_z(self, f: torch.Tensor) -> torch.Tensor:
+        """Encoder features (..., F) -> per-frame z = [z_vp (unit norm), z_u, l] (..., zf)."""
+        vp = F.normalize(self.heads["vp_proj"](f), dim=-1)
+        u = self.heads["u_proj"](f)
+        full = torch.sigmoid(self.heads["fullness_head"](f))
+        return torch.cat([vp, u, full], dim=-1)
+
+    def forward(
+        self,
+        wrist_f: torch.Tensor,
+        env_f: torch.Tensor,
+        scoop_xy: torch.Tensor,
+        q_hist: torch.Tensor,
+        t_s: torch.Tensor,
+    ) -> BCOutput:
+        """wrist_f (B, k, F) oldest first, env_f (B, F), scoop_xy (B, 2) normalised image coordinates,
+        q_hist (B, k, 6) [rad] oldest first, t_s (B,) [s] since the scoop's first step."""
+        b = wrist_f.shape[0]
+        qn = (q_hist - self.q_mean) / self.q_std
+        parts = [self.frame_z(wrist_f).reshape(b, -1), self.frame_z(env_f), scoop_xy, qn.reshape(b, -1)]
+        if self.time_input:
+            parts.append((t_s / self.t_scale)[:, None])
+        h = self.mlp(torch.cat(parts, dim=-1))
+        return BCOutput(self.gmm(h), self.progress(h).squeeze(-1))
+
+
+class PolicyModel(nn.Module):
+    """What a deployable checkpoint holds: the image encoder and the BC network (with its z heads).
+    The representation stage's training-only heads (food type, frame order) are not part of it."""
+
+    def __init__(self, encoder: Encoder, bc: BCNet, input_size_px: int) -> None:
+        super().__init__()
+        self.encoder, self.bc, self.input_size_px = encoder, bc, input_size_px
+
+
+def policy_model_from(rep: RepresentationModel, model_cfg: BCModelConfig, input_size_px: int) -> PolicyModel:
+    """A policy on ``rep``'s encoder and z heads (shared with ``rep``, not copied)."""
+    heads = nn.ModuleDict({"vp_proj": rep.vp_proj, "u_proj": rep.u_proj, "fullness_head": rep.fullness_head})
+    net = BCNet(
+        heads,
+        rep.encoder.out_dim,
+        rep.cfg.z_vp_dim,
+        rep.cfg.z_u_dim,
+        model_cfg.frames,
+        model_cfg.hidden,
+        model_cfg.modes,
+        model_cfg.min_std,
+        model_cfg.time_input,
+    )
+    return PolicyModel(rep.encoder, net, input_size_px)

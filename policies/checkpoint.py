@@ -45,12 +45,18 @@ def save_checkpoint(
     config: dict[str, Any],
     meta: dict[str, Any],
     optimizer: torch.optim.Optimizer | None = None,
+    *,
+    dtype: torch.dtype | None = None,
 ) -> Path:
     """Write (or replace) a checkpoint folder; each file is written then renamed, so a crash
-    mid-save leaves the previous complete file."""
+    mid-save leaves the previous complete file. ``dtype``: store floating tensors at this precision
+    (torch.float16 halves the file; ``load_model_state(..., cast=True)`` reads it back)."""
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    _save_tensors(dict(model.state_dict()), out / "model.safetensors")
+    state = dict(model.state_dict())
+    if dtype is not None:
+        state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
+    _save_tensors(state, out / "model.safetensors")
     doc: dict[str, Any] = {"format": FORMAT, "config": config, "meta": meta}
     if optimizer is not None:
         sd = optimizer.state_dict()
@@ -86,8 +92,9 @@ def read_checkpoint(folder: str | Path) -> dict[str, Any]:
     return doc
 
 
-def load_model_state(folder: str | Path, model: torch.nn.Module) -> None:
-    """Load model.safetensors into ``model``; every key and shape must match."""
+def load_model_state(folder: str | Path, model: torch.nn.Module, *, cast: bool = False) -> None:
+    """Load model.safetensors into ``model``; every key and shape must match. ``cast``: floating
+    tensors stored at another precision (fp16 storage) are converted to the model's dtype."""
     p = Path(folder) / "model.safetensors"
     state = load_file(str(p))
     own = model.state_dict()
@@ -98,6 +105,8 @@ def load_model_state(folder: str | Path, model: torch.nn.Module) -> None:
             f"{p} does not fit this model: missing {missing[:5]}, unexpected {extra[:5]}, wrong shape {wrong[:5]} "
             "(was it written with another encoder or config?)"
         )
+    if cast:
+        state = {k: v.to(own[k].dtype) if v.is_floating_point() else v for k, v in state.items()}
     model.load_state_dict(state)
 
 

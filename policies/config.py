@@ -91,3 +91,64 @@ class RepresentationTrainConfig(_Strict):
     augment: AugmentConfig = AugmentConfig()
     data: DataConfig = DataConfig()
     optim: OptimConfig = OptimConfig()
+
+
+class BCModelConfig(_Strict):
+    """The BC network on z: inputs, mixture head and when it says done."""
+
+    frames: int = Field(default=2, ge=1, le=16, description="k: eye-in-hand frames and joint states per input")
+    hidden: tuple[int, ...] = Field(default=(512, 512), min_length=1, description="MLP widths")
+    modes: int = Field(default=5, ge=1, le=64, description="Gaussian mixture components (robomimic: 5)")
+    min_std: float = Field(default=1e-4, gt=0.0, description="std floor, in normalised action units (robomimic)")
+    action: Literal["delta", "absolute"] = Field(
+        default="absolute", description="absolute: the mixture is over the next target; delta: over (target - q)"
+    )
+    time_input: bool = Field(default=True, description="feed the time since the scoop's first step")
+    done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
+    max_steps_factor: float = Field(
+        default=1.1, ge=1.0, description="done at the latest after this x the longest demo's steps"
+    )
+
+
+class BCOptimConfig(_Strict):
+    epochs: int = Field(default=100, ge=1, le=100_000)
+    batch_size: int = Field(default=64, ge=2)
+    lr: float = Field(default=1e-3, gt=0.0)
+    z_lr_scale: float = Field(default=0.1, gt=0.0, description="the z heads, pretrained, learn slower")
+    weight_decay: float = Field(default=1e-4, ge=0.0)
+    fine_tune: Literal["z_heads", "none"] = Field(
+        default="z_heads", description="z_heads: z's projection and fullness heads learn from the BC loss"
+    )
+    q_noise_rad: float = Field(
+        default=0.02, ge=0.0, description="std of noise on the joint inputs; the target stays the demonstrated one"
+    )
+    progress_weight: float = Field(default=1.0, ge=0.0)
+    eval_every: int = Field(default=25, ge=1, description="epochs between validation passes")
+    seed: int = 0
+    threads: int = Field(default=1, ge=1)
+
+
+class BCDataConfig(_Strict):
+    demos: str = Field(default="data/demos.hdf5", description="imrl-record output")
+    train_filter: str = "train"
+    valid_filter: str | None = "valid"
+    success_only: bool = Field(default=True, description="train on the successful demos only (robomimic's 'success')")
+
+
+class BCTrainConfig(_Strict):
+    """``imrl-train --stage bc``: behaviour cloning on a trained representation."""
+
+    representation_checkpoint: str | None = Field(
+        default=None, description="a representation checkpoint; null: the one this run's representation stage wrote"
+    )
+    model: BCModelConfig = BCModelConfig()
+    optim: BCOptimConfig = BCOptimConfig()
+    data: BCDataConfig = BCDataConfig()
+    storage: Literal["fp16", "fp32"] = Field(default="fp16", description="the deployable checkpoint's tensors")
+
+
+class PolicyTrainConfig(_Strict):
+    """``imrl-train CONFIG``: the representation stage, then BC on it (configs/policy/imrl.yaml)."""
+
+    representation: RepresentationTrainConfig = RepresentationTrainConfig()
+    bc: BCTrainConfig = BCTrainConfig()

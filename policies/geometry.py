@@ -69,6 +69,12 @@ BoolImage = npt.NDArray[np.bool_]
 FloatImage = npt.NDArray[np.float64]
 
 
+#: the scoop point's neighbourhood side and boundary margin on a 128-px env-camera mask [px]: what the
+#: demonstrations record and what the learned policy computes from its segmentation
+SCOOP_POINT_R_PX = 9
+SCOOP_POINT_M_PX = 4.0
+
+
 class EmptyMaskError(ValueError):
     """The food mask (or its part inside the valid region) has no pixel to scoop from."""
 

@@ -245,7 +245,7 @@ def train_representation(
         row.update(evaluate_order(model, data, cfg))
         history.append(row)
         log("  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
-        _write_csv(out / "metrics.csv", history)
+        write_csv(out / "metrics.csv", history)
         save_checkpoint(ckpt, model, _config_doc(cfg, data), {"epoch": epoch, "history": history}, opt)
     seconds = time.perf_counter() - t0
     summary = {"epochs": o.epochs, "seconds_this_session": seconds, "final": history[-1] if history else None,
@@ -255,7 +255,7 @@ def train_representation(
     return TrainResult(out, history, seconds)
 
 
-def _write_csv(path: Path, history: list[dict[str, Any]]) -> None:
+def write_csv(path: Path, history: list[dict[str, Any]]) -> None:
     keys = list(dict.fromkeys(k for row in history for k in row))
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)

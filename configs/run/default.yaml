@@ -1,6 +1,6 @@
 # imrl-run defaults; every field can also be given on the command line (see imrl-run --help).
 backend: sim
-policy: expert
+policy: bundled            # the trained IMRL policy in the package (policies/bundled/imrl_sim); or expert, or a policy folder
 bowl: white_circular
 food: cereal
 fill_fraction: 0.5

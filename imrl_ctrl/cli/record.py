@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.cli.run import UsageError, make_policy
+from imrl_ctrl.cli.run import UsageError
 from imrl_ctrl.config import (
     BowlConfig,
     ConfigError,
@@ -33,6 +33,7 @@ from imrl_ctrl.config import (
     load_run,
     load_safety,
 )
+from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.sim.foods import SceneError
 
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         base = RunConfig.model_validate(
             {**base.model_dump(), "sim": {**base.sim.model_dump(), "render_size_px": cfg.render_size_px}}
         )
-        _, policy_desc = make_policy(base)
+        _, policy_desc = make_policy(base.policy, base.executor.policy_hz, base.seed)
         plans = plan_demos(cfg)
         kwargs = {
             "record": cfg.model_dump(mode="json"),
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for p in bar:
             run_cfg = demo_run_config(base, p)
-            rec = RecordingPolicy(make_policy(run_cfg)[0])
+            rec = RecordingPolicy(make_policy(run_cfg.policy, run_cfg.executor.policy_hz, run_cfg.seed)[0])
             res = run_scoops(run_cfg, bowl, foods[p.food], robot, rec, Telemetry(), frames=False, masks=True)
             steps = rec.take()
             scoop = res.scoops[0] if res.scoops else None

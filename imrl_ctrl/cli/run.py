@@ -1,6 +1,6 @@
 """``imrl-run``: scooping episodes end to end, with the paper's metrics.
 
-imrl-run --backend sim [--policy expert|PATH] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
+imrl-run --backend sim [--policy bundled|expert|PATH] [--sample] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
          [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
          [--record PATH [--overwrite]]
 """
@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run, load_safety
-from imrl_ctrl.executor import Policy
+from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.report import scoop_table, write_contact_sheet
-from imrl_ctrl.sim.expert import ScriptedExpert
 from imrl_ctrl.sim.foods import SceneError
 from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.telemetry import Telemetry
@@ -32,7 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-run", description="Run scooping episodes and report SUR/SFR/AFS.")
     p.add_argument("--backend", choices=["sim"], default="sim", help="robot backend (sim: MuJoCo)")
     p.add_argument("--config", default="default", help="run config: a name in configs/run/ or a YAML path")
-    p.add_argument("--policy", help="'expert' (scripted demonstrator) or a policy checkpoint path")
+    p.add_argument(
+        "--policy",
+        help="'bundled' (the trained IMRL policy shipped in the package; the default), 'expert' (scripted "
+        "demonstrator) or a policy folder imrl-train wrote (OUT/bc/policy)",
+    )
+    p.add_argument("--sample", action="store_true", help="a learned policy samples its mixture (seeded)")
     p.add_argument("--bowl", help="bowl name in configs/bowls/ or a YAML path")
     p.add_argument("--food", help="food name in configs/foods/ or a YAML path")
     p.add_argument("--fill", type=float, help="fill fraction of the bowl's volume, in (0, 0.9]")
@@ -88,20 +92,6 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     return load_run(args.config, overrides)
 
 
-def make_policy(cfg: RunConfig) -> tuple[Policy, str]:
-    if cfg.policy == "expert":
-        return ScriptedExpert(
-            1.0 / cfg.executor.policy_hz, cfg.seed
-        ), "expert (scripted demonstrator; no trained policy is bundled yet)"
-    path = Path(cfg.policy)
-    if not path.exists():
-        raise UsageError(f"--policy {cfg.policy!r}: no such file; valid: 'expert' or a checkpoint path")
-    raise UsageError(
-        f"--policy {cfg.policy!r}: learned-policy checkpoints cannot be loaded yet (policies/runtime.py does not "
-        "exist in this version); use --policy expert"
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -109,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
         if cfg.safety != "off":
             load_safety(cfg.safety)  # a bad safety config is a usage error, before anything runs
-        policy, policy_desc = make_policy(cfg)
+        policy, policy_desc = make_policy(cfg.policy, cfg.executor.policy_hz, cfg.seed, sample=args.sample)
         writer = open_recording(args, cfg, policy_desc)
     except (ConfigError, UsageError, RecordingError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
@@ -120,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"imrl-run: error: cannot create output folder {out}: {err.strerror}", file=sys.stderr)
         return 2
-    print(f"imrl-run: backend {cfg.backend}, policy {policy_desc}")
+    default = " (the default; --policy expert runs the scripted demonstrator)" if cfg.policy == "bundled" else ""
+    print(f"imrl-run: backend {cfg.backend}, policy {policy_desc}{default}")
     print(
         f"imrl-run: bowl {bowl.name}, food {food.name} ({food.property}), fill {cfg.fill_fraction:.2f}, "
         f"{cfg.scoops} scoops, seed {cfg.seed}{', realtime' if cfg.realtime else ''}"

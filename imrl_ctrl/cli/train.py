@@ -1,16 +1,28 @@
-"""``imrl-train``: train a policy stage from a YAML config.
+"""``imrl-train``: train the IMRL policy, or one of its stages, from a YAML config.
 
-imrl-train --stage representation CONFIG [--out DIR] [--resume] [--smoke] [--set KEY=VALUE ...]
+imrl-train [CONFIG] [--stage all|representation|bc] [--out DIR] [--resume] [--smoke]
+           [--set KEY=VALUE ...] [--export DIR [--overwrite]]
+
+``--stage all`` (the default, config configs/policy/imrl.yaml) trains the representation into
+OUT/representation, then behaviour cloning on it into OUT/bc; the deployable policy is
+OUT/bc/policy, and ``--export DIR`` copies it there (how the bundled policy is made).
+``--stage representation`` takes a flat representation config (configs/policy/representation.yaml,
+or the ``representation`` section of a combined one) and writes into OUT; ``--stage bc`` needs
+``bc.representation_checkpoint``.
 
 ``--set`` overrides one field by its dotted path, the value read as YAML
-(``--set losses.triplet.enabled=false --set optim.epochs=3``).
+(``--set representation.optim.epochs=3 --set bc.optim.q_noise_rad=0.05``; for a flat
+representation config ``--set losses.triplet.enabled=false``).
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import json
+import shutil
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +30,7 @@ import yaml
 
 from imrl_ctrl.config import CONFIG_ROOT, ConfigError, parse_model, read_yaml
 
-# --smoke: the whole pipeline, end to end, in about 2 minutes on this project's 2-core machine
+#: --smoke: the whole pipeline, end to end, in a few minutes on this project's 2-core machine
 SMOKE: dict[str, Any] = {
     "encoder.input_size_px": 64,
     "optim.epochs": 2,
@@ -26,6 +38,7 @@ SMOKE: dict[str, Any] = {
     "optim.images_per_property": 4,
     "optim.sequences_per_batch": 2,
 }
+SMOKE_BC: dict[str, Any] = {"optim.epochs": 3, "optim.eval_every": 1, "data.success_only": False}
 
 
 def smoke_data(out: Path) -> dict[str, Any]:
@@ -44,21 +57,28 @@ def smoke_data(out: Path) -> dict[str, Any]:
     return {"data.food_images": str(images), "data.demos": str(demos), "data.real_photos_csv": None}
 
 
+COMBINED_KEYS = ("representation", "bc")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="imrl-train", description="Train an IMRL policy stage.")
-    p.add_argument("--stage", choices=["representation"], required=True, help="which stage to train")
+    p = argparse.ArgumentParser(prog="imrl-train", description="Train the IMRL policy (representation, then BC).")
+    p.add_argument("--stage", choices=["all", "representation", "bc"], default="all", help="which stage(s) to train")
     p.add_argument("config", nargs="?", default=None,
-                   help="YAML config (default configs/policy/<stage>.yaml) or a name in configs/policy/")
+                   help="YAML config or a name in configs/policy/ (default: imrl for all/bc, representation for "
+                        "--stage representation)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<stage>-<time>)")
-    p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
-    p.add_argument("--smoke", action="store_true", help="a tiny run of the whole pipeline (about 2 minutes)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the representation checkpoint in --out; a finished BC stage is kept")
+    p.add_argument("--smoke", action="store_true", help="a tiny run of the whole pipeline (a few minutes)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
+    p.add_argument("--export", type=Path, metavar="DIR", help="copy the trained policy folder to DIR")
+    p.add_argument("--overwrite", action="store_true", help="with --export: replace a policy already in DIR")
     return p
 
 
 def _resolve_config_path(stage: str, config: str | None) -> Path:
     if config is None:
-        return CONFIG_ROOT / "policy" / f"{stage}.yaml"
+        return CONFIG_ROOT / "policy" / ("representation.yaml" if stage == "representation" else "imrl.yaml")
     p = Path(config)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return p
@@ -93,40 +113,125 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return pairs
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    from policies.config import RepresentationTrainConfig
+def _prefixed(prefix: str, pairs: dict[str, Any]) -> dict[str, Any]:
+    return {f"{prefix}.{k}": v for k, v in pairs.items()}
+
+
+def load_config(args: argparse.Namespace, out: Path) -> tuple[Path, Any]:
+    """The parsed config of this run: a RepresentationTrainConfig (--stage representation) or a
+    PolicyTrainConfig; --smoke and --set applied."""
+    from policies.config import PolicyTrainConfig, RepresentationTrainConfig
 
     path = _resolve_config_path(args.stage, args.config)
-    out = args.out or Path("runs") / datetime.datetime.now().strftime(f"{args.stage}-%Y%m%d-%H%M%S")
-    try:
-        if not path.is_file():
-            raise ConfigError(f"config {path} does not exist; shipped: configs/policy/{args.stage}.yaml")
-        data = read_yaml(path)[1] or {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: expected a mapping of keys to values")
-        sets = parse_sets(args.set)
-        data = apply_overrides(data, {**SMOKE, **smoke_data(out), **sets} if args.smoke else sets)
-        cfg = parse_model(RepresentationTrainConfig, data, str(path))
-    except ConfigError as err:
-        print(f"imrl-train: error: {err}", file=sys.stderr)
-        return 2
-    from policies.checkpoint import CheckpointError
-    from policies.data import DataError
-    from policies.encoders import EncoderWeightsError
+    if not path.is_file():
+        raise ConfigError(f"config {path} does not exist; shipped: configs/policy/imrl.yaml, representation.yaml")
+    data = read_yaml(path)[1] or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of keys to values")
+    combined = any(k in data for k in COMBINED_KEYS)
+    if args.stage == "representation" and combined:
+        data = data.get("representation") or {}
+        combined = False
+    if args.stage != "representation" and not combined:
+        raise ConfigError(
+            f"{path} is a representation-only config; --stage {args.stage} needs sections 'representation' and "
+            "'bc' (configs/policy/imrl.yaml), or pass --stage representation"
+        )
+    sets = parse_sets(args.set)
+    if args.smoke:
+        smoke = {**SMOKE, **smoke_data(out)}
+        if combined:
+            demos = smoke["data.demos"]
+            smoke = {**_prefixed("representation", smoke), **_prefixed("bc", SMOKE_BC), "bc.data.demos": demos}
+        sets = {**smoke, **sets}
+    data = apply_overrides(data, sets)
+    model = PolicyTrainConfig if combined else RepresentationTrainConfig
+    return path, parse_model(model, data, str(path))
+
+
+def export_policy(src: Path, dst: Path, overwrite: bool) -> None:
+    """Copy a policy folder (model.safetensors + checkpoint.json) to ``dst``."""
+    if (dst / "checkpoint.json").exists() and not overwrite:
+        raise ConfigError(f"--export {dst}: a policy is already there; pass --overwrite to replace it")
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("model.safetensors", "checkpoint.json"):
+        shutil.copy2(src / name, dst / name)
+
+
+def _train_representation(cfg: Any, out: Path, resume: bool) -> None:
     from policies.train import train_representation
 
-    print(f"imrl-train: stage {args.stage}, config {path}{' (smoke)' if args.smoke else ''} -> {out}")
-    try:
-        res = train_representation(cfg, out, resume=args.resume)
-    except (DataError, CheckpointError, EncoderWeightsError) as err:
-        print(f"imrl-train: error: {err}", file=sys.stderr)
-        return 2
+    res = train_representation(cfg, out, resume=resume)
     last = res.history[-1] if res.history else {}
     held = {k.removeprefix("heldout_"): v for k, v in last.items() if k.startswith("heldout_")}
     print(f"trained {len(res.history)} epochs in {res.seconds:.0f} s; held-out: "
           + ", ".join(f"{k} {v:.3f}" for k, v in held.items()))
     print(f"wrote {out}/metrics.csv, summary.json, checkpoints/last/ (safetensors + JSON)")
+
+
+def _train_bc(cfg: Any, rep_ckpt: Path, out: Path, resume: bool) -> Path:
+    from policies.bc_train import train_bc
+    from policies.train import load_trained
+
+    policy = out / "policy"
+    if resume and (policy / "checkpoint.json").exists():
+        print(f"imrl-train: {policy} is already trained; kept (--resume)")
+        return policy
+    rep, rep_cfg, doc = load_trained(rep_ckpt)
+    res = train_bc(cfg, rep, rep_cfg, list(doc["config"]["foods"]), out, representation_source=str(rep_ckpt))
+    size = (policy / "model.safetensors").stat().st_size / 1e6
+    print(f"BC trained in {res.seconds:.0f} s; wrote {out}/metrics.csv, summary.json, policy/ ({size:.1f} MB)")
+    return policy
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    out = args.out or Path("runs") / datetime.datetime.now().strftime(f"{args.stage}-%Y%m%d-%H%M%S")
+    try:
+        if args.export is not None and args.stage == "representation":
+            raise ConfigError("--export copies a trained policy: it needs --stage all or bc")
+        if args.overwrite and args.export is None:
+            raise ConfigError("--overwrite only applies to --export DIR")
+        path, cfg = load_config(args, out)
+        if args.stage == "bc" and cfg.bc.representation_checkpoint is None:
+            raise ConfigError("--stage bc needs a representation: --set bc.representation_checkpoint=FOLDER "
+                              "(e.g. runs/imrl/representation/checkpoints/last)")
+    except ConfigError as err:
+        print(f"imrl-train: error: {err}", file=sys.stderr)
+        return 2
+    from policies.checkpoint import CheckpointError
+    from policies.data import DataError
+    from policies.demos import DemoFormatError
+    from policies.encoders import EncoderWeightsError
+
+    print(f"imrl-train: stage {args.stage}, config {path}{' (smoke)' if args.smoke else ''} -> {out}")
+    t0 = time.perf_counter()
+    try:
+        if args.stage == "representation":
+            _train_representation(cfg, out, args.resume)
+            return 0
+        times: dict[str, float] = {}
+        if args.stage == "all":
+            _train_representation(cfg.representation, out / "representation", args.resume)
+            times["representation_s"] = time.perf_counter() - t0
+            rep_ckpt = out / "representation" / "checkpoints" / "last"
+            bc_out = out / "bc"
+        else:
+            rep_ckpt, bc_out = Path(cfg.bc.representation_checkpoint), out
+        t1 = time.perf_counter()
+        policy = _train_bc(cfg.bc, rep_ckpt, bc_out, args.resume)
+        times["bc_s"] = time.perf_counter() - t1
+        times["total_s"] = time.perf_counter() - t0
+        if args.export is not None:
+            export_policy(policy, args.export, args.overwrite)
+            print(f"exported the policy to {args.export}")
+    except (DataError, CheckpointError, EncoderWeightsError, DemoFormatError, FileNotFoundError, ConfigError) as err:
+        print(f"imrl-train: error: {err}", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "train_times.json").write_text(json.dumps(times, indent=2))
+    print("imrl-train: done in " + ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in times.items())
+          + f"; the policy: {policy} (imrl-run --policy {policy})")
     return 0
 
 

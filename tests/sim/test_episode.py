@@ -30,7 +30,9 @@ def _run(food: str, scoops: int, seed: int = 0, fill: float = 0.5, realtime: boo
 
 def test_imrl_run_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run"
-    rc = main(["--backend", "sim", "--scoops", "1", "--fill", "0.4", "--seed", "1", "--out", str(out)])
+    rc = main(
+        ["--backend", "sim", "--policy", "expert", "--scoops", "1", "--fill", "0.4", "--seed", "1", "--out", str(out)]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "policy expert" in text and "SUR" in text and "AFS" in text

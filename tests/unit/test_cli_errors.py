@@ -46,15 +46,15 @@ def test_zero_scoops(capsys: pytest.CaptureFixture[str]) -> None:
     assert "scoops" in _fails(["--scoops", "0"], capsys)
 
 
-def test_missing_policy_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    err = _fails(["--policy", str(tmp_path / "missing.pt")], capsys)
-    assert "no such file" in err and "expert" in err
+def test_missing_policy_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(["--policy", str(tmp_path / "missing")], capsys)
+    assert "no such checkpoint folder" in err and "'expert'" in err and "'bundled'" in err
 
 
-def test_existing_policy_checkpoint_is_refused_for_now(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_file_that_is_no_policy_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     ckpt = tmp_path / "policy.pt"
     ckpt.write_bytes(b"\0")
-    assert "--policy expert" in _fails(["--policy", str(ckpt)], capsys)
+    assert "not a checkpoint folder" in _fails(["--policy", str(ckpt)], capsys)
 
 
 def test_unknown_backend_is_an_argparse_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -85,7 +85,8 @@ def test_unknown_robot_in_run_config(tmp_path: Path, capsys: pytest.CaptureFixtu
 def test_fill_too_low_for_any_particle_is_a_usage_error(tmp_path, capsys) -> None:
     from imrl_ctrl.cli.run import main as run_main
 
-    rc = run_main(["--backend", "sim", "--fill", "0.02", "--scoops", "1", "--no-images", "--out", str(tmp_path / "o")])
+    rc = run_main(["--backend", "sim", "--policy", "expert", "--fill", "0.02", "--scoops", "1", "--no-images",
+                   "--out", str(tmp_path / "o")])
     assert rc == 2
     err = capsys.readouterr().err
     assert "too low" in err and "raise the fill" in err

@@ -1,0 +1,73 @@
+# imrl-train (configs/policy/imrl.yaml): the IMRL policy, the representation stage then BC on it.
+# The bundled policy (policies/bundled/imrl_sim) is this config, reproduced by:
+#   imrl-food-images && imrl-record && imrl-train --out runs/imrl --export policies/bundled/imrl_sim --overwrite
+# The paper did not publish k, alpha, r, m, the lambdas or the BC sizes; these are this project's choices.
+representation:             # = configs/policy/representation.yaml
+  encoder:
+    kind: efficientnet_lite0     # efficientnet_lite0 | resnet18 | resnet50 (weights_path: a local file) | small_cnn
+    weights_path: null
+    fine_tune: true
+    input_size_px: 96            # 96 px: ~3x faster than 128 px on CPU, as SCONE's 96 x 96 input
+  model:
+    z_vp_dim: 64                 # visual-physical embedding (unit norm)
+    z_u_dim: 32                  # temporal-dynamics embedding
+    temporal_frames: 4           # N frames shuffled per sequence
+  losses:                        # total = sum of weight * term over the enabled terms
+    ce: {enabled: true, weight: 1.0}
+    triplet: {enabled: true, weight: 1.0, margin: 0.2, mining: batch_hard}
+    temporal: {enabled: true, weight: 0.5}
+    fullness: {enabled: true, weight: 20.0}  # MSE of a [0, 1] quantity is small: at 5, held-out MAE 0.118 vs 0.099
+  augment:                       # the paper's: random centre crop, horizontal flip, colour jitter, Gaussian blur
+    crop_scale: [0.75, 1.0]
+    hflip: 0.5
+    brightness: 0.3
+    contrast: 0.3
+    saturation: 0.2
+    hue: 0.02
+    blur_p: 0.3
+    blur_sigma: [0.1, 1.5]
+  data:
+    food_images: data/food_images.hdf5   # imrl-food-images
+    demos: data/demos.hdf5               # imrl-record (the temporal loss)
+    real_photos_csv: null                # or a CSV file,food_type,property,fullness of real photos
+    real_photos_heldout_fraction: 0.2
+  optim:
+    epochs: 10
+    steps_per_epoch: null        # null: one pass over the training images per epoch
+    properties_per_batch: 4      # P x K batches for the triplet loss
+    images_per_property: 8
+    sequences_per_batch: 4
+    lr: 1.0e-3
+    encoder_lr_scale: 0.3
+    weight_decay: 1.0e-4
+    seed: 0
+    threads: 1
+bc:
+  representation_checkpoint: null   # null: the representation this run trains (OUT/representation)
+  model:
+    frames: 2                  # k: the last k eye-in-hand frames and joint positions
+    hidden: [512, 512]
+    modes: 5                   # robomimic's BC-GMM default
+    min_std: 1.0e-4            # in normalised action units (robomimic)
+    action: absolute           # the next joint target; "delta" (target - q) got stuck against the bowl in closed loop
+    time_input: true           # time since the scoop's first step
+    done_progress: 0.95        # done once the predicted progress reaches it ...
+    max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
+  optim:
+    epochs: 100                # validation action error is lowest by ~20-100 epochs and grows after (overfitting)
+    batch_size: 64
+    lr: 1.0e-3
+    z_lr_scale: 0.1            # the z heads (fine-tuned by BC) learn 10x slower
+    weight_decay: 1.0e-4
+    fine_tune: z_heads         # z_heads | none (the image trunk's features are cached, not fine-tuned)
+    q_noise_rad: 0.02          # joint-input noise; the target stays the demonstrated one
+    progress_weight: 1.0
+    eval_every: 25
+    seed: 0
+    threads: 1
+  data:
+    demos: data/demos.hdf5     # imrl-record: the paper's 30 demos (white_circular x cereal, jello, water)
+    train_filter: train
+    valid_filter: valid
+    success_only: true         # the expert's 4 "too little" demos are left out
+  storage: fp16                # the deployable checkpoint's weights (the model is rounded to it before evaluation)

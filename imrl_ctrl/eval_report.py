@@ -1,0 +1,403 @@
+"""The reports of ``imrl-eval``: the aggregates per condition x policy and per group, the Markdown
+tables (eval.md), the bar chart (eval.png) and eval.json.
+
+SUR, SFR and collision rate are shown in % of the scoops; AFS in % of the bowl's volume: the mean
+per scoop for seen and unseen conditions, the total over the run's N scoops for AFS runs. A scoop
+that an episode never ran (the executor stopped early) counts as a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import textwrap
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
+from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
+
+GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
+NOTES = (
+    "SUR: successful scoops / scoops. SFR: scoops that spilled, scooped too little or never ran / scoops. "
+    "AFS: % of the bowl's volume scooped, the mean per scoop for seen and unseen conditions (one scoop "
+    "from a fresh bowl per episode), the total over the N sequential scoops (no refill) for AFS runs "
+    "(the paper's AFS). Group rows: means over the group's conditions."
+)
+
+
+# --- aggregates -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """One condition x policy. Rates are over the planned scoops (unrun ones are failures); None
+    when no episode finished. ``afs_per_scoop``: mean scooped fraction of the bowl's volume per
+    scoop; ``afs_total``: (AFS runs only) mean over runs of the fraction scooped in the run's N scoops."""
+
+    group: Group
+    bowl: str
+    food: str
+    policy: str
+    episodes: int
+    scoops_per_episode: int
+    scoops: int  # scoops that ran
+    planned_scoops: int  # episodes x scoops per episode
+    sur: float | None
+    sfr: float | None
+    collision_rate: float | None
+    afs_per_scoop: float | None
+    afs_total: float | None
+    faults: int
+    interventions: int  # safety-layer interventions, summed over the episodes
+    act_ms_p50: float | None  # median over episodes of each episode's policy act() p50 [ms]
+    wall_seconds: float
+
+    @property
+    def afs(self) -> float | None:
+        """The AFS the tables show: the run total for AFS runs, else the mean per scoop."""
+        return self.afs_total if self.group == "afs" else self.afs_per_scoop
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellStats:
+    """The aggregate of ``records`` (all of condition ``c`` and ``policy``)."""
+    n = len(records)
+    planned = n * c.scoops
+    scoops = [s for r in records for s in r.scoops]
+
+    def rate(count: float) -> float | None:
+        return count / planned if planned else None
+
+    missing = planned - len(scoops)
+    run_total = sum(s.scooped_fraction for s in scoops)  # summed over the runs' scoops
+    acts = [r.act_ms_p50 for r in records if r.act_ms_p50 is not None]
+    return CellStats(
+        group=c.group,
+        bowl=c.bowl,
+        food=c.food,
+        policy=policy,
+        episodes=n,
+        scoops_per_episode=c.scoops,
+        scoops=len(scoops),
+        planned_scoops=planned,
+        sur=rate(sum(s.success for s in scoops)),
+        sfr=rate(sum(s.spill or not s.enough or not s.completed for s in scoops) + missing),
+        collision_rate=rate(sum(s.collision for s in scoops)),
+        afs_per_scoop=rate(sum(s.scooped_fraction for s in scoops)),
+        afs_total=run_total / n if n and c.group == "afs" else None,
+        faults=sum(r.fault is not None for r in records),
+        interventions=sum(sum(r.interventions.values()) for r in records),
+        act_ms_p50=statistics.median(acts) if acts else None,
+        wall_seconds=sum(r.wall_seconds for r in records),
+    )
+
+
+def aggregate(conds: list[Condition], policies: list[str], records: Iterable[EpisodeRecord]) -> list[CellStats]:
+    """Every condition x policy of the matrix (report order), from the records that belong to it."""
+    by_cell: dict[tuple[str, str, str, int, str], list[EpisodeRecord]] = {}
+    for r in records:
+        by_cell.setdefault((r.group, r.bowl, r.food, r.planned_scoops, r.policy), []).append(r)
+    cells = []
+    for c in conds:
+        for p in policies:
+            recs = sorted(by_cell.get((c.group, c.bowl, c.food, c.scoops, p), []), key=lambda r: r.episode)
+            cells.append(cell_stats(c, p, [r for r in recs if r.episode < c.episodes]))
+    return cells
+
+
+@dataclass(frozen=True)
+class GroupStats:
+    """One group x policy: means over its conditions that have a finished episode (each weighs the
+    same); ``afs`` is the mean of the conditions' AFS as the tables show it."""
+
+    group: Group
+    policy: str
+    conditions: int
+    episodes: int
+    sur: float | None
+    sfr: float | None
+    collision_rate: float | None
+    afs: float | None
+    faults: int
+    interventions: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def group_stats(cells: list[CellStats]) -> list[GroupStats]:
+    """Per group (seen, unseen, afs) and policy, in report order."""
+    out = []
+    keys = list(dict.fromkeys((c.group, c.policy) for c in cells))
+    for group, policy in keys:
+        mine = [c for c in cells if c.group == group and c.policy == policy]
+        done = [c for c in mine if c.episodes]
+
+        def mean(values: list[float | None]) -> float | None:
+            vals = [v for v in values if v is not None]
+            return sum(vals) / len(vals) if vals else None
+
+        out.append(
+            GroupStats(
+                group=group,
+                policy=policy,
+                conditions=len(done),
+                episodes=sum(c.episodes for c in mine),
+                sur=mean([c.sur for c in done]),
+                sfr=mean([c.sfr for c in done]),
+                collision_rate=mean([c.collision_rate for c in done]),
+                afs=mean([c.afs for c in done]),
+                faults=sum(c.faults for c in mine),
+                interventions=sum(c.interventions for c in mine),
+            )
+        )
+    return out
+
+
+def policy_labels(specs: Sequence[str]) -> dict[str, str]:
+    """Short column names: a checkpoint path by its folder name, unless two would clash."""
+    short = {s: Path(s).name or s for s in specs}
+    if len(set(short.values())) < len(short):
+        return {s: s for s in specs}
+    return short
+
+
+def _pct(v: float | None, digits: int = 0) -> str:
+    return "-" if v is None or math.isnan(v) else f"{100 * v:.{digits}f}%"
+
+
+def _episodes(cells: list[CellStats]) -> str:
+    counts = list(dict.fromkeys(c.episodes for c in cells))
+    n = "/".join(str(k) for k in counts)
+    if cells and cells[0].group == "afs":
+        return f"{n} x {cells[0].scoops_per_episode} scoops"
+    return n
+
+
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown_table(cells: list[CellStats], groups: list[GroupStats], policies: Sequence[str]) -> str:
+    """Rows: conditions grouped seen / unseen / AFS, each group followed by its mean; columns per
+    policy: SUR, SFR, AFS."""
+    labels = policy_labels(policies)
+    head = ["group", "bowl", "food", "episodes"]
+    for p in policies:
+        head += [f"{labels[p]} SUR", f"{labels[p]} SFR", f"{labels[p]} AFS"]
+    lines = [_row(head), _row(["---"] * 3 + ["---:"] * (len(head) - 3))]
+    for group in ("seen", "unseen", "afs"):
+        conds = list(dict.fromkeys((c.bowl, c.food) for c in cells if c.group == group))
+        if not conds:
+            continue
+        for bowl, food in conds:
+            row = [c for c in cells if (c.group, c.bowl, c.food) == (group, bowl, food)]
+            by_policy = {c.policy: c for c in row}
+            out = [GROUP_TITLES[group], bowl, food, _episodes(row)]
+            for p in policies:
+                c = by_policy[p]
+                out += [_pct(c.sur), _pct(c.sfr), _pct(c.afs, 2)]
+            lines.append(_row(out))
+        gs = {g.policy: g for g in groups if g.group == group}
+        out = [f"**{GROUP_TITLES[group]} mean**", "", "", str(sum(g.episodes for g in gs.values()))]
+        for p in policies:
+            g = gs[p]
+            out += [_pct(g.sur), _pct(g.sfr), _pct(g.afs, 2)]
+        lines.append(_row(out))
+    return "\n".join(lines)
+
+
+def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
+    """Every condition x policy with every aggregate."""
+    labels = policy_labels(policies)
+    head = [
+        "group",
+        "bowl",
+        "food",
+        "policy",
+        "episodes",
+        "scoops",
+        "SUR",
+        "SFR",
+        "collisions",
+        "AFS per scoop",
+        "AFS total",
+        "faults",
+        "interventions",
+        "act p50 ms",
+    ]
+    lines = [_row(head), _row(["---"] * 4 + ["---:"] * (len(head) - 4))]
+    for c in cells:
+        lines.append(
+            _row(
+                [
+                    GROUP_TITLES[c.group],
+                    c.bowl,
+                    c.food,
+                    labels[c.policy],
+                    str(c.episodes),
+                    f"{c.scoops}/{c.planned_scoops}",
+                    _pct(c.sur),
+                    _pct(c.sfr),
+                    _pct(c.collision_rate),
+                    _pct(c.afs_per_scoop, 2),
+                    _pct(c.afs_total, 2),
+                    str(c.faults),
+                    str(c.interventions),
+                    "-" if c.act_ms_p50 is None else f"{c.act_ms_p50:.2f}",
+                ]
+            )
+        )
+    return "\n".join(lines)
+
+
+def markdown_report(
+    cells: list[CellStats], groups: list[GroupStats], policies: Sequence[tuple[str, str]], header: str
+) -> str:
+    """eval.md: ``header``, the main table, its notes, the policies and the details table."""
+    specs = [s for s, _ in policies]
+    labels = policy_labels(specs)
+    legend = "\n".join(f"- `{labels[s]}`: {d} (spec `{s}`)" for s, d in policies)
+    return (
+        f"# imrl-eval\n\n{header}\n\n{markdown_table(cells, groups, specs)}\n\n{NOTES}\n\n"
+        f"Policies:\n\n{legend}\n\n## Details\n\n{details_table(cells, specs)}\n"
+    )
+
+
+def write_plot(cells: list[CellStats], policies: Sequence[str], path: Path, title: str) -> Path:
+    """Three panels (SUR, SFR, AFS), x = conditions grouped seen / unseen / AFS, one bar colour per
+    policy. AFS bars are the mean per scoop everywhere (one scale); an AFS run's total is written
+    over its bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    labels = policy_labels(policies)
+    conds = list(dict.fromkeys((c.group, c.bowl, c.food) for c in cells))
+    by = {(c.group, c.bowl, c.food, c.policy): c for c in cells}
+    xs: list[float] = []
+    x = 0.0
+    for i, cond in enumerate(conds):
+        if i and cond[0] != conds[i - 1][0]:
+            x += 0.6  # a gap between groups
+        xs.append(x)
+        x += 1.0
+    n_pol = len(policies)
+    width = 0.8 / n_pol
+    fig, axes = plt.subplots(3, 1, figsize=(max(8.0, 0.85 * len(conds) + 3.0), 9.5), sharex=True)
+    panels = (
+        ("sur", "SUR [% of scoops]"),
+        ("sfr", "SFR [% of scoops]"),
+        ("afs_per_scoop", "AFS per scoop [% of bowl]"),
+    )
+    colors = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
+    for ax, (attr, ylabel) in zip(axes, panels, strict=True):
+        for j, p in enumerate(policies):
+            vals = [getattr(by[(*cond, p)], attr) for cond in conds]
+            ys = [math.nan if v is None else 100 * v for v in vals]
+            pos = [xi + (j - (n_pol - 1) / 2) * width for xi in xs]
+            ax.bar(pos, ys, width=width * 0.95, color=colors[j % len(colors)], label=labels[p])
+            if attr == "afs_per_scoop":
+                for xp, cond, y in zip(pos, conds, ys, strict=True):
+                    total = by[(*cond, p)].afs_total
+                    if cond[0] == "afs" and total is not None and not math.isnan(y):
+                        ax.annotate(
+                            f"total\n{100 * total:.1f}%", (xp, y), ha="center", va="bottom", fontsize=7,
+                            xytext=(0, 2), textcoords="offset points",
+                        )  # fmt: skip
+        ax.set_ylabel(ylabel)
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_axisbelow(True)
+        if attr != "afs_per_scoop":
+            ax.set_ylim(0, 105)
+        else:
+            ax.set_ylim(0, ax.get_ylim()[1] * 1.25 + 1e-9)
+        for i in range(1, len(conds)):
+            if conds[i][0] != conds[i - 1][0]:
+                ax.axvline((xs[i] + xs[i - 1]) / 2, color="0.6", lw=0.8, ls="--")
+    for group in ("seen", "unseen", "afs"):
+        idx = [i for i, c in enumerate(conds) if c[0] == group]
+        if idx:
+            mid = (xs[idx[0]] + xs[idx[-1]]) / 2
+            axes[0].text(mid, 107, GROUP_TITLES[group], ha="center", va="bottom", fontsize=9, weight="bold")
+    axes[-1].set_xticks(xs)
+    ticks = [f"{food}\n{textwrap.fill(bowl.replace('_', ' '), 12)}" for _, bowl, food in conds]
+    axes[-1].set_xticklabels(ticks, fontsize=8)
+    axes[-1].set_xlabel("condition (food, bowl)")
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, title="policy", loc="upper center", bbox_to_anchor=(0.5, 0.96), ncol=min(n_pol, 6))
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.91))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+@dataclass(frozen=True)
+class Written:
+    """What write_outputs wrote: the printed table and the files."""
+
+    table: str
+    paths: list[Path]
+
+
+def write_outputs(
+    m: Matrix,
+    records: Iterable[EpisodeRecord],
+    out: Path,
+    *,
+    wall_seconds: float,
+    reused: int,
+    interrupted: bool,
+) -> Written:
+    """eval.json, eval.md and (when an episode finished) eval.png in ``out``, from the matrix's records."""
+    recs = list(records)
+    cells = aggregate(m.conditions, m.specs, recs)
+    groups = group_stats(cells)
+    finished = sum(c.episodes for c in cells)
+    planned = len(m.jobs)
+    labels = policy_labels(m.specs)
+    header = (
+        f"{finished} of {planned} episodes finished{' (interrupted)' if interrupted else ''}; seed {m.cfg.seed}, "
+        f"fill {m.cfg.fill_fraction:.2f}, run config {m.cfg.run!r}, safety {m.cfg.safety!r}; "
+        f"policies {', '.join(labels[s] for s in m.specs)}."
+    )
+    summary = {
+        "config": m.cfg.model_dump(mode="json"),
+        "config_id": m.config_id,
+        "seed_formula": SEED_FORMULA,
+        "policies": [{"spec": s, "label": labels[s], "description": d} for s, d in m.policies],
+        "conditions": [
+            {
+                "group": c.group,
+                "bowl": c.bowl,
+                "food": c.food,
+                "episodes": c.episodes,
+                "scoops_per_episode": c.scoops,
+                "seeds": [j.task.seed for j in m.jobs if j.task.condition == c and j.task.policy == m.specs[0]],
+            }
+            for c in m.conditions
+        ],
+        "cells": [c.as_dict() for c in cells],
+        "groups": [g.as_dict() for g in groups],
+        "episodes": {"planned": planned, "finished": finished, "reused": reused, "run_now": finished - reused},
+        "complete": finished == planned,
+        "interrupted": interrupted,
+        "wall_seconds": wall_seconds,
+        "episode_wall_seconds": sum(c.wall_seconds for c in cells),
+        "files": {"episodes": EPISODES_FILE, "markdown": "eval.md", "plot": "eval.png" if finished else None},
+    }
+    paths = [out / "eval.json", out / "eval.md"]
+    paths[0].write_text(json.dumps(summary, indent=2))
+    paths[1].write_text(markdown_report(cells, groups, m.policies, header))
+    if finished:
+        title = f"imrl-eval: {finished} episodes, seed {m.cfg.seed}, fill {m.cfg.fill_fraction:.2f}"
+        paths.append(write_plot(cells, m.specs, out / "eval.png", title))
+    return Written(markdown_table(cells, groups, m.specs), paths)

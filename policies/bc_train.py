@@ -1,0 +1,329 @@
+"""Behaviour cloning on IMRL's representation (``imrl-train --stage bc``, and the second stage of
+``imrl-train CONFIG``).
+
+Data: the recorded demonstrations (``policies.demos``), one sample per policy step: the last k
+eye-in-hand frames and joint positions (the first step repeated before a demo's start, as the
+runtime pads), the environment frame, the scoop point and the time since the demo's first step;
+the target is the demonstrated next joint target, and the step's progress ``i / (T - 1)``.
+
+The image trunk is run once over every frame (its features are cached); the z heads on top of it
+(z_vp, z_u, l) and the BC network learn from ``NLL + progress_weight * BCE(progress)``. Joint
+inputs get Gaussian noise (``q_noise_rad``) while the target stays the demonstrated joint target,
+so the network sees states a little off the demonstrations and learns to return to them.
+
+The scoop point is computed as the runtime computes it, by segmenting the first environment frame
+of each demo (``policies.runtime.scoop_xy``), so training and deployment see the same input.
+The deployable checkpoint (``OUT/policy``) stores its weights at ``storage`` precision; the model is
+rounded to that precision before the final evaluation, so what is evaluated is what is shipped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch.nn import functional as F  # noqa: N812
+
+from policies.bc import ActionNorm, PolicyModel, nll, policy_model_from
+from policies.checkpoint import CheckpointError, save_checkpoint
+from policies.config import BCTrainConfig, RepresentationTrainConfig
+from policies.data import DataError
+from policies.demos import DemoFile, DemoFormatError
+from policies.representation import RepresentationModel
+from policies.runtime import POLICY_KIND, encode, scoop_xy
+from policies.segmentation import ClassicalSegmenter, Segmenter
+from policies.train import write_csv
+
+
+@dataclass
+class BCData:
+    """Every step of a set of demos, concatenated (N steps in all, k frames of history).
+
+    wrist_f, env_f: (N, F) encoder features; q, actions: (N, 6) [rad]; t_rel: (N,) [s] since the
+    demo's first step; xy: (N, 2) the demo's scoop point; progress: (N,) in [0, 1]; hist: (N, k)
+    indices of each step's history, oldest first; demos: names; lengths: steps per demo."""
+
+    wrist_f: torch.Tensor
+    env_f: torch.Tensor
+    q: torch.Tensor
+    actions: torch.Tensor
+    t_rel: torch.Tensor
+    xy: torch.Tensor
+    progress: torch.Tensor
+    hist: torch.Tensor
+    demos: list[str]
+    lengths: list[int]
+    scoop_point_found: list[bool]
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+
+def _demo_names(f: DemoFile, filter_key: str, success_only: bool) -> list[str]:
+    try:
+        names = f.demos(filter_key)
+        if success_only:
+            ok = set(f.demos("success"))
+            names = [n for n in names if n in ok]
+    except KeyError as err:
+        raise DataError(str(err.args[0])) from None
+    return names
+
+
+def load_bc_data(
+    path: str | Path,
+    names: list[str],
+    encoder: torch.nn.Module,
+    size_px: int,
+    k: int,
+    segmenter: Segmenter,
+    progress: bool = True,
+) -> BCData:
+    """Read and encode the demos ``names`` of the file at ``path``."""
+    from tqdm import tqdm
+
+    parts: dict[str, list[Any]] = {key: [] for key in ("wrist_f", "env_f", "q", "actions", "t_rel", "xy", "progress")}
+    hist: list[NDArray[np.int64]] = []
+    lengths: list[int] = []
+    found: list[bool] = []
+    offset = 0
+    with DemoFile(path) as f:
+        for name in tqdm(names, desc="encoding demos", unit="demo", disable=not progress, dynamic_ncols=True):
+            d = f.demo(name, obs_keys=["eye_in_hand_rgb", "env_rgb", "joint_pos", "t"])
+            n = d.num_samples
+            if n < 2:
+                raise DataError(f"{path}: {name} has {n} step(s); a demo needs at least 2")
+            xy = scoop_xy(d.obs["env_rgb"][0], segmenter)
+            found.append(xy is not None)
+            parts["wrist_f"].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px))
+            parts["env_f"].append(encode(encoder, d.obs["env_rgb"], size_px))
+            parts["q"].append(torch.as_tensor(d.obs["joint_pos"], dtype=torch.float32))
+            parts["actions"].append(torch.as_tensor(d.actions, dtype=torch.float32))
+            t = np.asarray(d.obs["t"], dtype=np.float64)
+            parts["t_rel"].append(torch.as_tensor(t - t[0], dtype=torch.float32))
+            parts["xy"].append(torch.tensor([xy if xy is not None else (np.nan, np.nan)] * n, dtype=torch.float32))
+            parts["progress"].append(torch.arange(n, dtype=torch.float32) / (n - 1))
+            i = np.arange(n)[:, None] + np.arange(-k + 1, 1)[None, :]
+            hist.append(offset + np.clip(i, 0, None))
+            lengths.append(n)
+            offset += n
+    if not names:
+        raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
+    cat = {key: torch.cat(v) for key, v in parts.items()}
+    xy_all = cat["xy"]
+    if torch.isnan(xy_all).all():
+        raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
+    return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
+                  scoop_point_found=found)
+
+
+def _fill_scoop_points(data: BCData, default_xy: torch.Tensor) -> None:
+    missing = torch.isnan(data.xy).any(-1)
+    data.xy[missing] = default_xy
+
+
+def _targets(model: PolicyModel, cfg: BCTrainConfig, actions: torch.Tensor, q_now: torch.Tensor) -> torch.Tensor:
+    raw = actions - q_now if cfg.model.action == "delta" else actions
+    return (raw - model.bc.act_mean) / model.bc.act_std
+
+
+def _forward(model: PolicyModel, data: BCData, idx: torch.Tensor, q_noise: torch.Tensor | None = None) -> Any:
+    h = data.hist[idx]
+    q_hist = data.q[h]
+    if q_noise is not None:
+        q_hist = q_hist + q_noise
+    out = model.bc(data.wrist_f[h], data.env_f[idx], data.xy[idx], q_hist, data.t_rel[idx])
+    return out, q_hist[:, -1]
+
+
+def evaluate_bc(model: PolicyModel, cfg: BCTrainConfig, data: BCData) -> dict[str, float]:
+    """On every step of ``data``: NLL, the deterministic action's error [rad] (mean abs, and the mean
+    over steps of the worst joint), progress MAE, and how often done would be said too early."""
+    model.eval()
+    with torch.inference_mode():
+        idx = torch.arange(len(data))
+        out, q_now = _forward(model, data, idx)
+        tgt = _targets(model, cfg, data.actions, q_now)
+        a = out.mixture.mode() * model.bc.act_std + model.bc.act_mean
+        pred = a + q_now if cfg.model.action == "delta" else a
+        err = (pred - data.actions).abs()
+        prog = torch.sigmoid(out.progress_logit)
+        early = (prog >= cfg.model.done_progress) & (data.progress < 0.9)
+        return {
+            "nll": float(nll(out.mixture, tgt)),
+            "action_mae_rad": float(err.mean()),
+            "action_max_joint_rad": float(err.max(-1).values.mean()),
+            "progress_mae": float((prog - data.progress).abs().mean()),
+            "early_done_fraction": float(early.float().mean()),
+        }
+
+
+@dataclass
+class BCResult:
+    out: Path
+    policy_dir: Path
+    history: list[dict[str, Any]]
+    seconds: float
+    model: PolicyModel
+
+
+def _normalise(model: PolicyModel, cfg: BCTrainConfig, train: BCData) -> None:
+    bc = model.bc
+    norm_q = ActionNorm.fit(train.q)
+    bc.q_mean.copy_(norm_q.mean)
+    bc.q_std.copy_(norm_q.std)
+    raw = train.actions - train.q if cfg.model.action == "delta" else train.actions
+    norm_a = ActionNorm.fit(raw)
+    bc.act_mean.copy_(norm_a.mean)
+    bc.act_std.copy_(norm_a.std)
+    bc.t_scale.fill_(max(float(train.t_rel.max()), 1e-3))  # the longest demo's duration [s]
+
+
+def _optimizer(model: PolicyModel, cfg: BCTrainConfig) -> torch.optim.Optimizer:
+    o = cfg.optim
+    bc = model.bc
+    own = [p for n, p in bc.named_parameters() if not n.startswith("heads.")]
+    groups: list[dict[str, Any]] = [{"params": own, "lr": o.lr}]
+    heads = list(bc.heads.parameters())
+    if o.fine_tune == "z_heads":
+        groups.append({"params": heads, "lr": o.lr * o.z_lr_scale})
+    else:
+        for p in heads:
+            p.requires_grad_(False)
+    for p in model.encoder.parameters():  # the trunk's features are cached: it cannot learn here
+        p.requires_grad_(False)
+    return torch.optim.AdamW(groups, weight_decay=o.weight_decay)
+
+
+def round_to_storage(model: PolicyModel, storage: str) -> None:
+    """Round the model's saved floating tensors to ``storage`` precision in place (what the checkpoint
+    holds; non-persistent buffers such as the encoder's input normalisation are not saved, so not rounded)."""
+    if storage == "fp16":
+        with torch.no_grad():
+            for t in model.state_dict(keep_vars=True).values():
+                if t.is_floating_point():
+                    t.copy_(t.half().float())
+
+
+def save_policy(
+    folder: Path,
+    model: PolicyModel,
+    rep_cfg: RepresentationTrainConfig,
+    cfg: BCTrainConfig,
+    foods: list[str],
+    max_steps: int,
+    default_xy: list[float],
+    demos: dict[str, Any],
+    meta: dict[str, Any],
+) -> dict[str, Any]:
+    """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config."""
+    config_doc = {
+        "kind": POLICY_KIND,
+        "representation": rep_cfg.model_dump(mode="json"),
+        "bc": cfg.model_dump(mode="json"),
+        "foods": list(foods),
+        "max_steps": int(max_steps),
+        "default_scoop_xy": [float(v) for v in default_xy],
+        "demos": demos,
+    }
+    model.eval()
+    save_checkpoint(folder, model, config_doc, meta, dtype=torch.float16 if cfg.storage == "fp16" else None)
+    return config_doc
+
+
+def train_bc(
+    cfg: BCTrainConfig,
+    rep: RepresentationModel,
+    rep_cfg: RepresentationTrainConfig,
+    foods: list[str],
+    out: Path,
+    *,
+    representation_source: str,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+    segmenter: Segmenter | None = None,
+) -> BCResult:
+    """Train BC on ``rep`` into ``out`` (metrics.csv, summary.json, policy/). ``rep`` is modified in
+    place (its z heads are fine-tuned)."""
+    from tqdm import tqdm
+
+    torch.set_num_threads(cfg.optim.threads)
+    policy_dir = out / "policy"
+    if (policy_dir / "checkpoint.json").exists():
+        raise CheckpointError(f"{policy_dir} exists: choose another --out (a trained policy is never overwritten)")
+    t_start = time.perf_counter()
+    o = cfg.optim
+    seg = segmenter or ClassicalSegmenter()
+    size = rep_cfg.encoder.input_size_px
+    rep.eval()
+    try:
+        with DemoFile(cfg.data.demos) as f:
+            train_names = _demo_names(f, cfg.data.train_filter, cfg.data.success_only)
+            valid_names = _demo_names(f, cfg.data.valid_filter, False) if cfg.data.valid_filter else []
+    except (OSError, DemoFormatError) as err:
+        raise DataError(f"data.demos {cfg.data.demos}: {err} (record demos with imrl-record)") from None
+    k = cfg.model.frames
+    train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress)
+    valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress) if valid_names else None
+    default_xy = torch.nanmean(train.xy, dim=0)
+    _fill_scoop_points(train, default_xy)
+    if valid is not None:
+        _fill_scoop_points(valid, default_xy)
+    log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
+        f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos")
+    torch.manual_seed(o.seed)
+    model = policy_model_from(rep, cfg.model, size)
+    with torch.no_grad():
+        _normalise(model, cfg, train)
+    opt = _optimizer(model, cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    history: list[dict[str, Any]] = []
+    steps = max(1, math.ceil(len(train) / o.batch_size))
+    gen = torch.Generator().manual_seed(o.seed)
+    bar = tqdm(range(o.epochs), desc="BC", unit="epoch", disable=not progress, dynamic_ncols=True)
+    for epoch in bar:
+        model.bc.train()
+        perm = torch.randperm(len(train), generator=gen)
+        tot = {"nll": 0.0, "progress_bce": 0.0}
+        for s in range(steps):
+            idx = perm[s * o.batch_size : (s + 1) * o.batch_size]
+            noise = torch.randn((len(idx), k, 6), generator=gen) * o.q_noise_rad if o.q_noise_rad > 0 else None
+            out_b, q_now = _forward(model, train, idx, noise)
+            loss_nll = nll(out_b.mixture, _targets(model, cfg, train.actions[idx], q_now))
+            loss_p = F.binary_cross_entropy_with_logits(out_b.progress_logit, train.progress[idx])
+            loss = loss_nll + o.progress_weight * loss_p
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            tot["nll"] += float(loss_nll.detach())
+            tot["progress_bce"] += float(loss_p.detach())
+        row: dict[str, Any] = {"epoch": epoch + 1, **{key: v / steps for key, v in tot.items()}}
+        if (epoch + 1) % o.eval_every == 0 or epoch + 1 == o.epochs:
+            if valid is not None:
+                row.update({f"valid_{key}": v for key, v in evaluate_bc(model, cfg, valid).items()})
+            history.append(row)
+        shown = ("nll", "valid_nll", "valid_action_mae_rad")
+        bar.set_postfix({key: f"{v:.3f}" for key, v in row.items() if key in shown})
+    bar.close()
+    round_to_storage(model, cfg.storage)
+    final = {f"train_{key}": v for key, v in evaluate_bc(model, cfg, train).items()}
+    if valid is not None:
+        final.update({f"valid_{key}": v for key, v in evaluate_bc(model, cfg, valid).items()})
+    seconds = time.perf_counter() - t_start
+    max_steps = math.ceil(cfg.model.max_steps_factor * max(train.lengths))
+    demos = {"path": cfg.data.demos, "train": train_names, "valid": valid_names}
+    meta = {"history": history, "final": final, "bc_seconds": seconds, "representation": representation_source}
+    config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, default_xy.tolist(), demos, meta)
+    write_csv(out / "metrics.csv", history)
+    (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
+                                                  "policy": str(policy_dir), "config": config_doc}, indent=2))
+    log("BC final: " + ", ".join(f"{key} {v:.4g}" for key, v in final.items()))
+    return BCResult(out, policy_dir, history, seconds, model)

@@ -1,0 +1,198 @@
+"""The trained IMRL policy at run time: a checkpoint folder in, one joint target per ``act`` out.
+
+``BCRuntime`` keeps what a scoop needs between steps: the scoop point, computed once from the
+first environment frame after ``reset`` (segmentation, then the interior-point search), and a ring
+of the last k eye-in-hand features and joint positions (each ``act`` encodes only the newest
+eye-in-hand frame and the environment frame, in one batch of two). The action is the mean of the
+mixture's most likely mode, or a seeded sample (``sample=True``). It says done when the predicted
+progress reaches the configured threshold, or at the latest after ``max_steps`` steps.
+
+It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
+the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
+executor's policy loop, never in the servo loop.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from policies.bc import PolicyModel, policy_model_from
+from policies.checkpoint import CheckpointError, load_model_state, read_checkpoint
+from policies.config import BCTrainConfig, RepresentationTrainConfig
+from policies.data import resize, to_float
+from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
+from policies.representation import RepresentationModel
+from policies.segmentation import ClassicalSegmenter, Segmenter
+
+#: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
+POLICY_KIND = "imrl-bc-policy"
+#: the policy trained by the default config, shipped in the package (reproduced by the README's command)
+BUNDLED_POLICY = Path(__file__).resolve().parent / "bundled" / "imrl_sim"
+
+
+def encode(encoder: torch.nn.Module, images: NDArray[np.uint8], size_px: int, batch: int = 64) -> torch.Tensor:
+    """Encoder features (N, F) of (N, H, W, 3) uint8 RGB images, resized to ``size_px``; eval mode."""
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(images), batch):
+            out.append(encoder(resize(to_float(images[i : i + batch]), size_px)))
+    return torch.cat(out) if out else torch.zeros(0)
+
+
+def scoop_xy(env_rgb: NDArray[np.uint8], segmenter: Segmenter) -> tuple[float, float] | None:
+    """The scoop point (x*, y*) in normalised image coordinates of an environment frame (H, W, 3)
+    uint8, from ``segmenter``'s target-food mask; None when no food is found."""
+    try:
+        sp = scoop_point(segmenter.segment(env_rgb), r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX)
+    except EmptyMaskError:
+        return None
+    return sp.x, sp.y
+
+
+def build_policy_model(doc: dict[str, Any]) -> tuple[PolicyModel, RepresentationTrainConfig, BCTrainConfig]:
+    """The architecture of a policy checkpoint's document (no weights loaded)."""
+    from policies.train import build_model
+
+    cfg = doc.get("config", {})
+    if cfg.get("kind") != POLICY_KIND:
+        raise CheckpointError(
+            f"this checkpoint is a {cfg.get('kind', 'representation')!r} checkpoint, not a policy ({POLICY_KIND!r}); "
+            "pass the policy folder imrl-train writes (OUT/bc/policy), not OUT/representation/checkpoints/last"
+        )
+    rep_cfg = RepresentationTrainConfig.model_validate(cfg["representation"])
+    bc_cfg = BCTrainConfig.model_validate(cfg["bc"])
+    rep: RepresentationModel = build_model(rep_cfg, len(cfg["foods"]), architecture_only=True)
+    return policy_model_from(rep, bc_cfg.model, rep_cfg.encoder.input_size_px), rep_cfg, bc_cfg
+
+
+def load_policy_model(folder: str | Path) -> tuple[PolicyModel, dict[str, Any]]:
+    """A deployable policy (eval mode, float32) and its checkpoint document."""
+    doc = read_checkpoint(folder)
+    model, _, _ = build_policy_model(doc)
+    load_model_state(folder, model, cast=True)
+    model.eval()
+    return model, doc
+
+
+@dataclass(frozen=True)
+class RuntimeAction:
+    """One step's output: q_target (6,) [rad]; progress in [0, 1]; done: the scoop is finished."""
+
+    q_target: NDArray[np.float64]
+    progress: float
+    done: bool
+    step: int
+
+
+class BCRuntime:
+    """The trained policy, step by step. ``act`` is pure compute (no I/O, no sleep)."""
+
+    name = "imrl-bc"
+
+    def __init__(
+        self,
+        model: PolicyModel,
+        doc: dict[str, Any],
+        *,
+        sample: bool = False,
+        seed: int = 0,
+        segmenter: Segmenter | None = None,
+    ) -> None:
+        self.model = model.eval()
+        cfg = doc["config"]
+        self.bc_cfg = BCTrainConfig.model_validate(cfg["bc"])
+        self.k = self.bc_cfg.model.frames
+        self.max_steps = int(cfg["max_steps"])
+        self.default_xy = (float(cfg["default_scoop_xy"][0]), float(cfg["default_scoop_xy"][1]))
+        self.train_demos: list[str] = list(cfg.get("demos", {}).get("train", []))
+        self.sample = sample
+        self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
+        self._gen = torch.Generator()
+        self.reset(seed=seed)
+
+    def reset(self, *, seed: int | None = None) -> None:
+        """A new scoop: forget the history and the scoop point; reseed sampling."""
+        self._wrist: deque[torch.Tensor] = deque(maxlen=self.k)
+        self._q: deque[NDArray[np.float64]] = deque(maxlen=self.k)
+        self._xy: tuple[float, float] | None = None
+        self.scoop_point_found: bool | None = None
+        self._t0: float | None = None
+        self._step = 0
+        if seed is not None:
+            self._gen.manual_seed(int(seed))
+
+    def _scoop_point(self, env_rgb: NDArray[np.uint8]) -> tuple[float, float]:
+        if self._xy is None:
+            xy = scoop_xy(env_rgb, self.segmenter)
+            self.scoop_point_found = xy is not None
+            self._xy = xy if xy is not None else self.default_xy  # no food seen: the demos' mean point
+        return self._xy
+
+    def act(
+        self, wrist_rgb: NDArray[np.uint8], env_rgb: NDArray[np.uint8], q: NDArray[np.float64], t: float
+    ) -> RuntimeAction:
+        """wrist_rgb, env_rgb: (H, W, 3) uint8 RGB; q: joint positions (6,) [rad]; t: time [s]."""
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (6,) or not np.isfinite(q).all():
+            raise ValueError(f"q must be 6 finite joint positions [rad], got {q!r}")
+        xy = self._scoop_point(env_rgb)
+        if self._t0 is None:
+            self._t0 = t
+        m = self.model
+        with torch.inference_mode():
+            f = m.encoder(resize(to_float(np.stack([wrist_rgb, env_rgb])), m.input_size_px))
+            self._wrist.append(f[0])
+            self._q.append(q)
+            pad = self.k - len(self._wrist)
+            wrist = torch.stack([self._wrist[0]] * pad + list(self._wrist))[None]
+            q_hist = torch.as_tensor(np.stack([self._q[0]] * pad + list(self._q)), dtype=torch.float32)[None]
+            out = m.bc(wrist, f[1:2], torch.tensor([xy], dtype=torch.float32), q_hist,
+                       torch.tensor([t - self._t0], dtype=torch.float32))
+            a_n = out.mixture.sample(self._gen) if self.sample else out.mixture.mode()
+            a = (a_n[0] * m.bc.act_std + m.bc.act_mean).double().numpy()
+            progress = float(torch.sigmoid(out.progress_logit[0]))
+        target = q + a if self.bc_cfg.model.action == "delta" else a
+        self._step += 1
+        done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
+        return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
+
+
+def load_runtime(folder: str | Path = BUNDLED_POLICY, *, sample: bool = False, seed: int = 0) -> BCRuntime:
+    """A ``BCRuntime`` from a policy checkpoint folder (default: the bundled policy)."""
+    p = Path(folder)
+    if p == BUNDLED_POLICY and not (p / "checkpoint.json").is_file():
+        raise CheckpointError(
+            f"the bundled policy is missing from {p}: reinstall the package, or train one (README: Training)"
+        )
+    model, doc = load_policy_model(p)
+    return BCRuntime(model, doc, sample=sample, seed=seed)
+
+
+def act_latency(runtime: BCRuntime, frames: list[tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]]],
+                repeats: int) -> dict[str, float]:
+    """Wall time of ``act`` [ms] over ``repeats`` scoops of ``frames`` (wrist, env, q) each: p50/p90/p99
+    of the steps after a scoop's first, and the first steps' median (it also segments the env frame)."""
+    steps: list[float] = []
+    firsts: list[float] = []
+    for _ in range(repeats):
+        runtime.reset()
+        for i, (w, e, q) in enumerate(frames):
+            t0 = time.perf_counter()
+            runtime.act(w, e, q, 0.1 * i)
+            (firsts if i == 0 else steps).append((time.perf_counter() - t0) * 1e3)
+    a = np.array(steps)
+    return {
+        "p50_ms": float(np.percentile(a, 50)),
+        "p90_ms": float(np.percentile(a, 90)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "first_step_p50_ms": float(np.median(firsts)),
+        "steps": len(steps),
+    }

@@ -1,0 +1,174 @@
+"""The BC policy network, its checkpoint and runtime, on a tiny random model (small_cnn encoder)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from imrl_ctrl.policy_factory import LearnedPolicy, PolicySpecError, make_policy
+from imrl_ctrl.types import Frames, Observation, frozen_array
+from policies.bc import BCNet, PolicyModel, policy_model_from
+from policies.bc_train import round_to_storage, save_policy
+from policies.checkpoint import CheckpointError, save_checkpoint
+from policies.config import BCModelConfig, BCTrainConfig, RepresentationTrainConfig
+from policies.runtime import BCRuntime, load_policy_model, load_runtime
+from policies.train import build_model
+
+REP = RepresentationTrainConfig.model_validate({"encoder": {"kind": "small_cnn", "input_size_px": 32}})
+
+
+def _model(bc: BCTrainConfig, seed: int = 0) -> PolicyModel:
+    torch.manual_seed(seed)
+    rep = build_model(REP, 3)
+    m = policy_model_from(rep, bc.model, REP.encoder.input_size_px)
+    with torch.no_grad():
+        m.bc.q_mean.copy_(torch.tensor([0.7, -1.0, 1.5, 1.4, 1.0, -0.5]))
+        m.bc.q_std.fill_(0.2)
+        m.bc.act_std.fill_(0.05)
+        m.bc.t_scale.fill_(7.0)
+    round_to_storage(m, bc.storage)
+    return m.eval()
+
+
+def _save(tmp: Path, bc: BCTrainConfig, seed: int = 0, max_steps: int = 80) -> tuple[PolicyModel, Path]:
+    m = _model(bc, seed)
+    folder = tmp / "policy"
+    save_policy(folder, m, REP, bc, ["cereal", "jello", "water"], max_steps, [0.5, 0.45],
+                {"path": "x.hdf5", "train": ["demo_0"], "valid": []}, {"history": []})
+    return m, folder
+
+
+def _frames(n: int, seed: int = 1) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    return [
+        (rng.integers(0, 255, (48, 48, 3), dtype=np.uint8), rng.integers(0, 255, (48, 48, 3), dtype=np.uint8),
+         q0 + 0.01 * i)
+        for i in range(n)
+    ]
+
+
+def _run(rt: BCRuntime, frames: list, seed: int | None = None) -> np.ndarray:
+    rt.reset(seed=seed)
+    return np.stack([rt.act(w, e, q, 0.1 * i).q_target for i, (w, e, q) in enumerate(frames)])
+
+
+def test_network_output_shapes_and_normalisation_buffers_are_saved() -> None:
+    bc = BCTrainConfig()
+    m = _model(bc)
+    b, k = 4, bc.model.frames
+    out = m.bc(torch.randn(b, k, m.encoder.out_dim), torch.randn(b, m.encoder.out_dim), torch.rand(b, 2),
+               torch.randn(b, k, 6), torch.rand(b))
+    assert out.mixture.means.shape == (b, bc.model.modes, 6) and out.progress_logit.shape == (b,)
+    assert {"bc.q_mean", "bc.q_std", "bc.act_mean", "bc.act_std", "bc.t_scale"} <= set(m.state_dict())
+    # the z heads are the representation's own modules: BC fine-tunes them, nothing is copied
+    assert isinstance(m.bc, BCNet) and "bc.heads.vp_proj.0.weight" in m.state_dict()
+
+
+@pytest.mark.parametrize("storage", ["fp16", "fp32"])
+def test_save_then_load_gives_identical_actions(tmp_path: Path, storage: str) -> None:
+    bc = BCTrainConfig.model_validate({"storage": storage})
+    m, folder = _save(tmp_path, bc)
+    frames = _frames(6)
+    doc = load_policy_model(folder)[1]
+    a = _run(BCRuntime(m, doc), frames)
+    b = _run(load_runtime(folder), frames)
+    np.testing.assert_array_equal(a, b)
+    size = (folder / "model.safetensors").stat().st_size
+    n = sum(t.numel() for t in m.state_dict().values())
+    assert size < n * (2.2 if storage == "fp16" else 4.2)  # fp16 storage really halves the file
+
+
+def test_actions_depend_on_the_inputs_and_history_resets(tmp_path: Path) -> None:
+    _, folder = _save(tmp_path, BCTrainConfig())
+    rt = load_runtime(folder)
+    frames = _frames(5)
+    a = _run(rt, frames)
+    assert np.isfinite(a).all() and not np.allclose(a[0], a[-1])
+    np.testing.assert_array_equal(_run(rt, frames), a)  # reset forgets the previous scoop entirely
+    assert not np.allclose(_run(rt, _frames(5, seed=2)), a)
+
+
+def test_sampled_actions_are_seeded(tmp_path: Path) -> None:
+    _, folder = _save(tmp_path, BCTrainConfig())
+    rt = load_runtime(folder, sample=True)
+    frames = _frames(4)
+    a, b, c = _run(rt, frames, seed=3), _run(rt, frames, seed=3), _run(rt, frames, seed=4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    det = _run(load_runtime(folder), frames)
+    assert not np.allclose(a, det)
+
+
+def test_done_at_max_steps_when_progress_never_gets_there(tmp_path: Path) -> None:
+    bc = BCTrainConfig()
+    m = _model(bc)
+    with torch.no_grad():
+        m.bc.progress.weight.zero_()
+        m.bc.progress.bias.fill_(-8.0)  # progress ~ 0.0003
+    folder = tmp_path / "p"
+    save_policy(folder, m, REP, bc, ["a"], 7, [0.5, 0.5], {}, {})
+    rt = load_runtime(folder)
+    done = [rt.act(w, e, q, 0.1 * i).done for i, (w, e, q) in enumerate(_frames(8))]
+    assert done == [False] * 6 + [True, True]
+
+
+def test_done_once_progress_reaches_the_threshold(tmp_path: Path) -> None:
+    bc = BCTrainConfig()
+    m = _model(bc)
+    with torch.no_grad():
+        m.bc.progress.weight.zero_()
+        m.bc.progress.bias.fill_(4.0)  # progress 0.982 >= 0.95
+    folder = tmp_path / "p"
+    save_policy(folder, m, REP, bc, ["a"], 50, [0.5, 0.5], {}, {})
+    w, e, q = _frames(1)[0]
+    a = load_runtime(folder).act(w, e, q, 0.0)
+    assert a.done and a.progress == pytest.approx(0.982, abs=1e-3)
+
+
+def test_no_food_seen_uses_the_demos_mean_scoop_point(tmp_path: Path) -> None:
+    _, folder = _save(tmp_path, BCTrainConfig())
+    rt = load_runtime(folder)
+    grey = np.full((48, 48, 3), 120, np.uint8)
+    rt.act(grey, grey, _frames(1)[0][2], 0.0)
+    assert rt.scoop_point_found is False and rt._xy == (0.5, 0.45)
+
+
+def test_bad_joint_input_is_an_error(tmp_path: Path) -> None:
+    _, folder = _save(tmp_path, BCTrainConfig())
+    w, e, _ = _frames(1)[0]
+    with pytest.raises(ValueError, match="6 finite joint positions"):
+        load_runtime(folder).act(w, e, np.full(6, np.nan), 0.0)
+
+
+def test_a_representation_checkpoint_is_not_a_policy(tmp_path: Path) -> None:
+    rep = build_model(REP, 3)
+    save_checkpoint(tmp_path / "rep", rep, {"train": REP.model_dump(mode="json"), "foods": ["a"]}, {})
+    with pytest.raises(CheckpointError, match="not a policy"):
+        load_runtime(tmp_path / "rep")
+    with pytest.raises(PolicySpecError, match="not a policy"):
+        make_policy(str(tmp_path / "rep"), 10.0, 0)
+
+
+def test_learned_policy_adapter_returns_joint_targets(tmp_path: Path) -> None:
+    _, folder = _save(tmp_path, BCTrainConfig())
+    policy, desc = make_policy(str(folder), 10.0, 0)
+    assert isinstance(policy, LearnedPolicy) and policy.needs_frames and "deterministic" in desc
+    w, e, q = _frames(1)[0]
+    obs = Observation(t=1.0, q=frozen_array(q), dq=frozen_array(np.zeros(6)), q_history=frozen_array(q[None]),
+                      frames=Frames(wrist=frozen_array(w[None], dtype=np.uint8), env=frozen_array(e, dtype=np.uint8),
+                                    t=frozen_array([1.0])))
+    policy.reset(seed=0)
+    target = policy.act(obs)
+    assert target is not None and target.q.shape == (6,) and target.t_obs == 1.0 and not target.done
+    with pytest.raises(ValueError, match="camera frames"):
+        policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history))
+
+
+def test_bc_config_rejects_unknown_keys() -> None:
+    with pytest.raises(ValueError, match="modez"):
+        BCTrainConfig.model_validate({"model": {"modez": 3}})
+    assert BCModelConfig().action == "absolute"

@@ -49,15 +49,15 @@ def make_policy(spec: str, policy_hz: float, seed: int, *, sample: bool = False)
     ``sample``: a learned policy samples its mixture (seeded) instead of taking the best mode's mean."""
     if spec == "expert":
         return ScriptedExpert(1.0 / policy_hz, seed), "expert (scripted demonstrator, privileged)"
-    from policies.checkpoint import CheckpointError
-    from policies.runtime import BUNDLED_POLICY, load_runtime
-
-    path = BUNDLED_POLICY if spec == "bundled" else Path(spec)
-    if spec != "bundled" and not path.exists():
+    if spec != "bundled" and not Path(spec).exists():  # before importing torch: a typo fails fast
         raise PolicySpecError(
             f"policy {spec!r}: no such checkpoint folder; valid: 'bundled', 'expert' or a folder imrl-train wrote "
             "(OUT/bc/policy)"
         )
+    from policies.checkpoint import CheckpointError
+    from policies.runtime import BUNDLED_POLICY, load_runtime
+
+    path = BUNDLED_POLICY if spec == "bundled" else Path(spec)
     try:
         runtime = load_runtime(path, sample=sample, seed=seed)
     except CheckpointError as err:

@@ -53,6 +53,18 @@ def test_smoke_training_writes_both_stages_and_a_deployable_policy(smoke_policy:
     assert train_main(["--smoke", "--out", str(smoke_policy), "--resume", "--export", str(exported)]) == 2  # exists
 
 
+def test_bc_stage_alone_trains_on_an_existing_representation(smoke_policy: Path, tmp_path: Path) -> None:
+    rep = smoke_policy / "representation" / "checkpoints" / "last"
+    demos = smoke_policy / "smoke_data" / "demos.hdf5"
+    argv = ["--stage", "bc", "--out", str(tmp_path / "bc"), "--set", f"bc.representation_checkpoint={rep}",
+            "--set", f"bc.data.demos={demos}", "--set", "bc.data.success_only=false", "--set", "bc.optim.epochs=2",
+            "--set", "bc.model.action=delta", "--set", "bc.storage=fp32"]
+    assert train_main(argv) == 0
+    doc = json.loads((tmp_path / "bc" / "policy" / "checkpoint.json").read_text())
+    assert doc["config"]["bc"]["model"]["action"] == "delta" and doc["meta"]["representation"] == str(rep)
+    assert train_main(argv) == 2  # a trained policy is never overwritten
+
+
 def test_smoke_policy_scoops_end_to_end_through_the_executor(
     smoke_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -1,0 +1,59 @@
+"""imrl-train's stage and config errors: exit code 2 with one line naming the fix, before training."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from imrl_ctrl.cli.train import main
+
+
+def _fails(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("imrl-train: error: ") and len(err.strip().splitlines()) == 1
+    return err
+
+
+def test_bc_stage_needs_a_representation(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert "bc.representation_checkpoint" in _fails(["--stage", "bc", "--out", str(tmp_path / "o")], capsys)
+
+
+def test_export_needs_a_policy_stage(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(["--stage", "representation", "--export", str(tmp_path / "p"), "--out", str(tmp_path / "o")], capsys)
+    assert "--stage all or bc" in err
+    assert "--export DIR" in _fails(["--overwrite", "--out", str(tmp_path / "o")], capsys)
+
+
+def test_a_flat_representation_config_cannot_train_bc(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(["representation", "--out", str(tmp_path / "o")], capsys)
+    assert "representation-only config" in err and "--stage representation" in err
+
+
+def test_unknown_bc_key_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    err = _fails(["--set", "bc.optim.epochz=3", "--out", str(tmp_path / "o")], capsys)
+    assert "bc.optim.epochz" in err
+
+
+def test_a_folder_without_a_representation_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    err = _fails(["--stage", "bc", "--set", f"bc.representation_checkpoint={rep}", "--out", str(tmp_path / "o")],
+                 capsys)
+    assert "not a checkpoint folder" in err
+
+
+def test_missing_demos_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.checkpoint import save_checkpoint
+    from policies.config import RepresentationTrainConfig
+    from policies.train import build_model
+
+    cfg = RepresentationTrainConfig.model_validate({"encoder": {"kind": "small_cnn", "input_size_px": 32}})
+    rep = save_checkpoint(tmp_path / "rep", build_model(cfg, 2),
+                          {"train": cfg.model_dump(mode="json"), "foods": ["a", "b"]}, {"epoch": 0, "history": []})
+    missing = tmp_path / "none.hdf5"
+    err = _fails(["--stage", "bc", "--set", f"bc.representation_checkpoint={rep}", "--set", f"bc.data.demos={missing}",
+                  "--out", str(tmp_path / "o")], capsys)
+    assert str(missing) in err and "imrl-record" in err
+    assert not (tmp_path / "o" / "policy").exists()

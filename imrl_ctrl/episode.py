@@ -1,7 +1,8 @@
 """A scooping run: build the world, run N sequential scoops through the executor, score each.
 
-Between scoops the food the spoon carried is taken out of the world (the person ate it); the
-bowl is not refilled, so the run's AFS is the paper's amount of food scooped.
+Between scoops the food the spoon carried is taken out of the world (the person ate it) and the
+arm returns to home (``imrl_ctrl.homing``) before the next scoop starts; the bowl is not
+refilled, so the run's AFS is the paper's amount of food scooped.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver
 from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
+from imrl_ctrl.homing import ReturnHome
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
@@ -108,7 +110,9 @@ def run_scoops(
     (for recorders; needs a policy with ``needs_frames``)."""
     wall0 = time.perf_counter()
     world = World(SceneSpec(bowl, food, cfg.fill_fraction, cfg.seed, cfg.sim))
-    world.robot.teleport(world.data, home_q(world, robot))
+    home = home_q(world, robot)
+    world.robot.teleport(world.data, home)
+    policy = ReturnHome(policy, home)  # every scoop starts from home, as the demonstrations do
     world.settle(cfg.sim.settle_s)
     ex_cfg = cfg.executor
     backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)

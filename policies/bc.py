@@ -142,6 +142,7 @@ class BCNet(nn.Module):
         min_std: float,
         time_input: bool,
         action_dim: int = 6,
+        z_dropout: float = 0.0,
     ) -> None:
         super().__init__()
         for key in ("vp_proj", "u_proj", "fullness_head"):
@@ -149,6 +150,7 @@ class BCNet(nn.Module):
                 raise ValueError(f"BCNet needs the representation head {key!r}")
         self.heads = heads
         self.frames, self.time_input, self.action_dim, self.feat_dim = frames, time_input, action_dim, feat_dim
+        self.z_dropout = z_dropout
         zf = frame_z_dim(z_vp_dim, z_u_dim)
         in_dim = frames * zf + zf + 2 + frames * action_dim + (1 if time_input else 0)
         layers: list[nn.Module] = []
@@ -184,7 +186,10 @@ class BCNet(nn.Module):
         q_hist (B, k, 6) [rad] oldest first, t_s (B,) [s] since the scoop's first step."""
         b = wrist_f.shape[0]
         qn = (q_hist - self.q_mean) / self.q_std
-        parts = [self.frame_z(wrist_f).reshape(b, -1), self.frame_z(env_f), scoop_xy, qn.reshape(b, -1)]
+        zw, ze = self.frame_z(wrist_f).reshape(b, -1), self.frame_z(env_f)
+        if self.z_dropout > 0.0:  # only in training mode: F.dropout is the identity in eval
+            zw, ze = F.dropout(zw, self.z_dropout, self.training), F.dropout(ze, self.z_dropout, self.training)
+        parts = [zw, ze, scoop_xy, qn.reshape(b, -1)]
         if self.time_input:
             parts.append((t_s / self.t_scale)[:, None])
         h = self.mlp(torch.cat(parts, dim=-1))
@@ -213,5 +218,6 @@ def policy_model_from(rep: RepresentationModel, model_cfg: BCModelConfig, input_
         model_cfg.modes,
         model_cfg.min_std,
         model_cfg.time_input,
+        z_dropout=model_cfg.z_dropout,
     )
     return PolicyModel(rep.encoder, net, input_size_px)

@@ -104,6 +104,7 @@ class BCModelConfig(_Strict):
         default="absolute", description="absolute: the mixture is over the next target; delta: over (target - q)"
     )
     time_input: bool = Field(default=True, description="feed the time since the scoop's first step")
+    z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
         default=1.1, ge=1.0, description="done at the latest after this x the longest demo's steps"

@@ -51,6 +51,7 @@ bc:
     min_std: 1.0e-4            # in normalised action units (robomimic)
     action: absolute           # the next joint target; "delta" (target - q) got stuck against the bowl in closed loop
     time_input: true           # time since the scoop's first step
+    z_dropout: 0.0             # dropout on each frame's z in training (0.3: validation NLL -7.2 vs +6.2, closed loop no better)
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

@@ -172,3 +172,16 @@ def test_bc_config_rejects_unknown_keys() -> None:
     with pytest.raises(ValueError, match="modez"):
         BCTrainConfig.model_validate({"model": {"modez": 3}})
     assert BCModelConfig().action == "absolute"
+
+
+def test_z_dropout_acts_in_training_only() -> None:
+    bc = BCTrainConfig.model_validate({"model": {"z_dropout": 0.5}})
+    m = _model(bc)
+    args = (torch.randn(3, 2, m.encoder.out_dim), torch.randn(3, m.encoder.out_dim), torch.rand(3, 2),
+            torch.randn(3, 2, 6), torch.rand(3))
+    m.bc.eval()
+    a, b = m.bc(*args).mixture.means, m.bc(*args).mixture.means
+    assert torch.equal(a, b)
+    m.bc.train()
+    torch.manual_seed(1)
+    assert not torch.allclose(m.bc(*args).mixture.means, a)

@@ -188,7 +188,8 @@ def test_imrl_run_records_its_scoops(tmp_path: Path) -> None:
     run_cfg = tmp_path / "run.yaml"
     run_cfg.write_text("sim:\n  render_size_px: 32\n")
     out = tmp_path / "run.hdf5"
-    argv = ["--config", str(run_cfg), "--food", "water", "--fill", "0.2", "--scoops", "1", "--no-images"]
+    argv = ["--config", str(run_cfg), "--policy", "expert", "--food", "water", "--fill", "0.2", "--scoops", "1",
+            "--no-images"]
     rc = run_main([*argv, "--out", str(tmp_path / "o"), "--record", str(out)])
     assert rc == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())

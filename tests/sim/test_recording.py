@@ -16,7 +16,7 @@ import pytest
 
 from imrl_ctrl.cli import record as record_cli
 from imrl_ctrl.cli.run import main as run_main
-from imrl_ctrl.config import RunConfig, SimConfig, load_bowl, load_food
+from imrl_ctrl.config import SimConfig, load_bowl, load_food
 from imrl_ctrl.executor import Policy
 from imrl_ctrl.sim.labels import fullness_of, scene_labels
 from imrl_ctrl.sim.scene import SceneSpec, World
@@ -61,8 +61,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
     spies: list[_Spy] = []
     real = record_cli.make_policy
 
-    def spying(cfg: RunConfig) -> tuple[Any, str]:
-        policy, desc = real(cfg)
+    def spying(spec: str, policy_hz: float, seed: int, **kw: Any) -> tuple[Any, str]:
+        policy, desc = real(spec, policy_hz, seed, **kw)
         spies.append(_Spy(policy))
         return spies[-1], desc
 

@@ -53,8 +53,8 @@ def test_unknown_config_name(capsys: pytest.CaptureFixture[str]) -> None:
     assert "valid names: default" in _fails(record_main, ["--config", "paper"], capsys)
 
 
-def test_a_policy_checkpoint_is_refused_for_now(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert "no such file" in _fails(record_main, ["--policy", str(tmp_path / "p.pt")], capsys)
+def test_a_missing_policy_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert "no such checkpoint folder" in _fails(record_main, ["--policy", str(tmp_path / "p")], capsys)
 
 
 def test_an_existing_output_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -114,7 +114,7 @@ def test_ctrl_c_keeps_the_finished_demos(
 
     monkeypatch.setattr(imrl_ctrl.episode, "run_scoops", fake_run_scoops)
     real = record_cli.make_policy
-    monkeypatch.setattr(record_cli, "make_policy", lambda cfg: (_Counting(), real(cfg)[1]))
+    monkeypatch.setattr(record_cli, "make_policy", lambda *a, **k: (_Counting(), real(*a, **k)[1]))
     out = tmp_path / "d.hdf5"
     assert record_cli.main(["--out", str(out)]) == 130
     io = capsys.readouterr()

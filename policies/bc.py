@@ -27,7 +27,7 @@ from torch.nn import functional as F  # noqa: N812
 
 from policies.config import BCModelConfig
 from policies.encoders import Encoder
-from policies.representation import RepresentationModel
+from policies.representation import RepresentationModel, frame_z
 
 
 @dataclass(frozen=True)
@@ -169,10 +169,8 @@ class BCNet(nn.Module):
 
     def frame_z(self, f: torch.Tensor) -> torch.Tensor:
         """Encoder features (..., F) -> per-frame z = [z_vp (unit norm), z_u, l] (..., zf)."""
-        vp = F.normalize(self.heads["vp_proj"](f), dim=-1)
-        u = self.heads["u_proj"](f)
-        full = torch.sigmoid(self.heads["fullness_head"](f))
-        return torch.cat([vp, u, full], dim=-1)
+        h = self.heads
+        return frame_z(h["vp_proj"], h["u_proj"], h["fullness_head"], f)
 
     def forward(
         self,

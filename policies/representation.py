@@ -87,11 +87,17 @@ class RepresentationModel(nn.Module):
         """z = [z_vp, z_u, l, x*, y*] of images (B, 3, H, W) with their scoop points (B, 2) ->
         (B, z_vp_dim + z_u_dim + 3)."""
         f = self.features(x)
-        return torch.cat([self.z_vp(f), self.z_u(f), self.fullness(f)[:, None], scoop_xy.to(f.dtype)], dim=-1)
+        return torch.cat([frame_z(self.vp_proj, self.u_proj, self.fullness_head, f), scoop_xy.to(f.dtype)], dim=-1)
 
     @property
     def z_dim(self) -> int:
         return self.cfg.z_vp_dim + self.cfg.z_u_dim + 3
+
+
+def frame_z(vp_proj: nn.Module, u_proj: nn.Module, fullness_head: nn.Module, f: torch.Tensor) -> torch.Tensor:
+    """One frame's z without the scoop point, [z_vp (unit norm), z_u, l], from encoder features
+    f (..., D) and the three heads: what ``RepresentationModel.z_vp``, ``z_u`` and ``fullness`` give."""
+    return torch.cat([F.normalize(vp_proj(f), dim=-1), u_proj(f), torch.sigmoid(fullness_head(f))], dim=-1)
 
 
 def triplet_loss(emb: torch.Tensor, labels: torch.Tensor, margin: float, mining: str = "batch_hard") -> torch.Tensor:

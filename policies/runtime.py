@@ -31,7 +31,6 @@ from policies.data import resize, to_float
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.representation import RepresentationModel
 from policies.segmentation import ClassicalSegmenter, Segmenter
-from policies.train import build_model
 
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
 POLICY_KIND = "imrl-bc-policy"
@@ -60,6 +59,8 @@ def scoop_xy(env_rgb: NDArray[np.uint8], segmenter: Segmenter) -> tuple[float, f
 
 def build_policy_model(doc: dict[str, Any]) -> tuple[PolicyModel, RepresentationTrainConfig, BCTrainConfig]:
     """The architecture of a policy checkpoint's document (no weights loaded)."""
+    from policies.train import build_model  # here: policies.train pulls in scikit-learn, which act() never needs
+
     cfg = doc.get("config", {})
     if cfg.get("kind") != POLICY_KIND:
         raise CheckpointError(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -103,6 +104,17 @@ class ActionNorm:
         return a * self.std + self.mean
 
 
+def action_from_target(target: Any, q: Any, kind: str) -> Any:
+    """What the mixture models for a next joint target (6,) or (B, 6) [rad] at joint positions q:
+    the target itself (``absolute``) or its offset from q (``delta``). numpy or torch."""
+    return target - q if kind == "delta" else target
+
+
+def target_from_action(action: Any, q: Any, kind: str) -> Any:
+    """The inverse of ``action_from_target``: the next joint target [rad]."""
+    return action + q if kind == "delta" else action
+
+
 def frame_z_dim(z_vp_dim: int, z_u_dim: int) -> int:
     """Size of one frame's z without the scoop point: z_vp, z_u and the fullness l."""
     return z_vp_dim + z_u_dim + 1
@@ -166,6 +178,11 @@ class BCNet(nn.Module):
         for name in ("q_std", "act_std"):
             self.register_buffer(name, torch.ones(action_dim))
         self.register_buffer("t_scale", torch.ones(()))
+
+    @property
+    def action_norm(self) -> ActionNorm:
+        """The action statistics held in the buffers."""
+        return ActionNorm(self.act_mean, self.act_std)
 
     def frame_z(self, f: torch.Tensor) -> torch.Tensor:
         """Encoder features (..., F) -> per-frame z = [z_vp (unit norm), z_u, l] (..., zf)."""

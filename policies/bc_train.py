@@ -32,7 +32,7 @@ import torch
 from numpy.typing import NDArray
 from torch.nn import functional as F  # noqa: N812
 
-from policies.bc import ActionNorm, PolicyModel, nll, policy_model_from
+from policies.bc import ActionNorm, PolicyModel, action_from_target, nll, policy_model_from, target_from_action
 from policies.checkpoint import CheckpointError, save_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import DataError
@@ -95,6 +95,8 @@ def load_bc_data(
     lengths: list[int] = []
     found: list[bool] = []
     offset = 0
+    if not names:
+        raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
     with DemoFile(path) as f:
         for name in tqdm(names, desc="encoding demos", unit="demo", disable=not progress, dynamic_ncols=True):
             d = f.demo(name, obs_keys=["eye_in_hand_rgb", "env_rgb", "joint_pos", "t"])
@@ -115,11 +117,8 @@ def load_bc_data(
             hist.append(offset + np.clip(i, 0, None))
             lengths.append(n)
             offset += n
-    if not names:
-        raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
     cat = {key: torch.cat(v) for key, v in parts.items()}
-    xy_all = cat["xy"]
-    if torch.isnan(xy_all).all():
+    if torch.isnan(cat["xy"]).all():
         raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
     return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
                   scoop_point_found=found)
@@ -131,8 +130,7 @@ def _fill_scoop_points(data: BCData, default_xy: torch.Tensor) -> None:
 
 
 def _targets(model: PolicyModel, cfg: BCTrainConfig, actions: torch.Tensor, q_now: torch.Tensor) -> torch.Tensor:
-    raw = actions - q_now if cfg.model.action == "delta" else actions
-    return (raw - model.bc.act_mean) / model.bc.act_std
+    return model.bc.action_norm.normalize(action_from_target(actions, q_now, cfg.model.action))
 
 
 def _forward(model: PolicyModel, data: BCData, idx: torch.Tensor, q_noise: torch.Tensor | None = None) -> Any:
@@ -152,8 +150,7 @@ def evaluate_bc(model: PolicyModel, cfg: BCTrainConfig, data: BCData) -> dict[st
         idx = torch.arange(len(data))
         out, q_now = _forward(model, data, idx)
         tgt = _targets(model, cfg, data.actions, q_now)
-        a = out.mixture.mode() * model.bc.act_std + model.bc.act_mean
-        pred = a + q_now if cfg.model.action == "delta" else a
+        pred = target_from_action(model.bc.action_norm.denormalize(out.mixture.mode()), q_now, cfg.model.action)
         err = (pred - data.actions).abs()
         prog = torch.sigmoid(out.progress_logit)
         early = (prog >= cfg.model.done_progress) & (data.progress < 0.9)
@@ -180,8 +177,7 @@ def _normalise(model: PolicyModel, cfg: BCTrainConfig, train: BCData) -> None:
     norm_q = ActionNorm.fit(train.q)
     bc.q_mean.copy_(norm_q.mean)
     bc.q_std.copy_(norm_q.std)
-    raw = train.actions - train.q if cfg.model.action == "delta" else train.actions
-    norm_a = ActionNorm.fit(raw)
+    norm_a = ActionNorm.fit(action_from_target(train.actions, train.q, cfg.model.action))
     bc.act_mean.copy_(norm_a.mean)
     bc.act_std.copy_(norm_a.std)
     bc.t_scale.fill_(max(float(train.t_rel.max()), 1e-3))  # the longest demo's duration [s]

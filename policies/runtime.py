@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from policies.bc import PolicyModel, policy_model_from
+from policies.bc import PolicyModel, policy_model_from, target_from_action
 from policies.checkpoint import CheckpointError, load_model_state, read_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import resize, to_float
@@ -157,9 +157,9 @@ class BCRuntime:
             out = m.bc(wrist, f[1:2], torch.tensor([xy], dtype=torch.float32), q_hist,
                        torch.tensor([t - self._t0], dtype=torch.float32))
             a_n = out.mixture.sample(self._gen) if self.sample else out.mixture.mode()
-            a = (a_n[0] * m.bc.act_std + m.bc.act_mean).double().numpy()
+            a = m.bc.action_norm.denormalize(a_n)[0].double().numpy()
             progress = float(torch.sigmoid(out.progress_logit[0]))
-        target = q + a if self.bc_cfg.model.action == "delta" else a
+        target = target_from_action(a, q, self.bc_cfg.model.action)
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)

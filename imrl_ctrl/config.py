@@ -241,6 +241,8 @@ class LevelIKConfig(_Strict):
 class CertificationConfig(_Strict):
     sample_spacing_m: float = Field(default=0.002, gt=0.0, le=0.02)
     max_samples: int = Field(default=32, ge=2, le=10_000)
+    horizon_s: float = Field(default=0.2, gt=0.0, le=2.0, description="planned and certified ahead per target")
+    checkpoint_s: float = Field(default=0.02, gt=0.0, le=0.02, description="stops certified at most this far apart")
 
 
 class WatchdogConfig(_Strict):

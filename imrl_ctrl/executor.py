@@ -25,10 +25,7 @@ from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.telemetry import Telemetry
 from imrl_ctrl.types import JointTarget, Observation, Setpoint, frozen_array
-from safety.pipeline import MinimalPipeline, SafetyPipeline, Verdict
-
-#: either safety pipeline: the full layer or the bare baseline (``safety: off``)
-Pipeline = SafetyPipeline | MinimalPipeline
+from safety.pipeline import Outcome, Pipeline, Verdict
 
 
 class Policy(Protocol):
@@ -246,7 +243,7 @@ class Executor:
         self._last_target = target
         verdict = self.pipeline.submit(target.q, target.t_obs, now)
         if not verdict.ok:
-            if verdict.stage == "validate" or verdict.reason.startswith("cannot"):
+            if verdict.outcome is Outcome.REJECTED:
                 self.rejected_targets += 1
             self._intervention(now, verdict)
 
@@ -299,7 +296,7 @@ class Executor:
                 self._fault(f"backend error: {err}")
                 return SegmentResult("fault", now, self._last_target)
             t2 = time.perf_counter()
-            goal, _ = self.pipeline.goal(now)
+            goal = out.goal if out.goal is not None else out.q
             tm = self.pipeline.times
             self.telemetry.tick(
                 (
@@ -315,8 +312,8 @@ class Executor:
                     tm.timing,
                     tm.certify,
                     tm.samples,
-                    self.pipeline.mode_code,
-                    float(self.pipeline.loaded),
+                    float(out.mode),
+                    float(out.loaded),
                 ),
                 (goal, out.q, out.dq, out.ddq, np.asarray(state.q), np.asarray(state.dq)),
             )

@@ -106,4 +106,6 @@ def build_pipeline(
         projection_lead_m=cfg.carry.projection_lead_m,
         sample_spacing_m=cfg.certification.sample_spacing_m,
         max_samples=cfg.certification.max_samples,
+        horizon_s=cfg.certification.horizon_s,
+        checkpoint_s=cfg.certification.checkpoint_s,
     )

@@ -44,7 +44,13 @@ certification:
   # with the margins grown by how far the robot can move in half the piece. A piece that fails is
   # halved until it spans sample_spacing_m of motion; failing there refuses the candidate.
   sample_spacing_m: 0.002
-  max_samples: 32                   # checks per tick at most (each ~30-60 us); past it, refuse
+  max_samples: 32                   # checks per box search at most (each ~30-60 us); past it, refuse
+  # Certify ahead (issue 11): each new target is planned and certified for horizon_s (two policy
+  # periods: one is late, the robot still tracks), with the stop from points at most checkpoint_s
+  # apart (20 ms) along it; the servo tick only samples the committed segment. The horizon must end
+  # before the silence watchdog's hold (hold_after_s).
+  horizon_s: 0.2
+  checkpoint_s: 0.02
 watchdog:
   hold_after_s: 0.3                 # policy silent: decelerate and hold (ada_feeding fails within 0.5 s)
   stop_after_s: 1.0                 # still silent: stop, FAULTED (Polymetis: 1 s without a command)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from safety.limits import JointLimits
 from safety.pipeline import MinimalPipeline, validate_target
+from safety.segment import Segment
 from safety.tracking import TrackingFilter
 
 DT = 0.002  # 500 Hz servo
@@ -259,11 +260,16 @@ def test_last_line_passes_a_normal_setpoint() -> None:
     assert out.q.shape == out.dq.shape == out.ddq.shape == (6,)
 
 
+def _corrupt(p: MinimalPipeline, q: np.ndarray) -> None:
+    """Commit a segment holding q, bypassing the planner (a corrupted or mis-initialized segment)."""
+    p.follower.offer(Segment.rest(q, DT, DT, seg_id=99), DT)
+
+
 def test_last_line_flags_a_setpoint_outside_position_limits() -> None:
     p = _pipeline()
     q = np.zeros(6)
     q[2] = LIMITS.position_max[2] + 0.5
-    p.filter.q = q  # state outside the limits (e.g. a corrupted or mis-initialized filter)
+    _corrupt(p, q)
     out = p.step(DT)
     assert out.stop
     assert [v.stage for v in out.verdicts] == ["last_line"]
@@ -272,17 +278,26 @@ def test_last_line_flags_a_setpoint_outside_position_limits() -> None:
 
 def test_last_line_flags_a_non_finite_setpoint() -> None:
     p = _pipeline()
-    p.filter.q = np.array([0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
+    _corrupt(p, np.array([0.0, 0.0, math.nan, 0.0, 0.0, 0.0]))
     out = p.step(DT)
     assert out.stop and "not finite" in out.verdicts[0].reason
 
 
-def test_last_line_output_is_a_copy_of_the_filter_state() -> None:
+def test_last_line_flags_a_jump_from_the_last_command() -> None:
+    """A committed segment that does not continue the last setpoint is refused (continuity)."""
+    p = _pipeline()
+    assert not p.step(0.0).stop
+    _corrupt(p, np.full(6, 0.05))  # 0.05 rad in one tick: far past the velocity limit
+    out = p.step(DT)
+    assert out.stop and "jumps" in out.verdicts[0].reason
+
+
+def test_last_line_output_is_a_copy_of_the_committed_segment() -> None:
     p = _pipeline()
     p.submit(GOOD, 0.0, 0.0)
     out = p.step(DT)
     out.q[:] = 99.0
-    assert not np.any(p.filter.q == 99.0)
+    assert not np.any(p.follower.current.q == 99.0)
 
 
 # --- limits -------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import pytest
 from imrl_ctrl import config
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.bowls import make_bowl
-from safety.pipeline import Mode, PipelineOutput, SafetyPipeline, Verdict
+from safety.pipeline import Mode, Outcome, PipelineOutput, SafetyPipeline, Verdict
 
 DT = 0.002
 PERIOD = 0.1
@@ -57,8 +57,14 @@ class Run:
     modes: list[Mode] = field(default_factory=list)
 
     def verdicts(self, stage: str) -> list[tuple[int, Verdict]]:
-        """Step verdicts of a stage, with their tick."""
-        return [(k, v) for k, o in zip(self.ticks, self.outs, strict=True) for v in o.verdicts if v.stage == stage]
+        """Verdicts of a stage (the plan's on a new target, then the servo tick's), with their tick."""
+        planned = {k: v for k, v in self.submitted}
+        out = []
+        for k, o in zip(self.ticks, self.outs, strict=True):
+            if k in planned and planned[k].stage == stage:
+                out.append((k, planned[k]))
+            out.extend((k, v) for v in o.verdicts if v.stage == stage)
+        return out
 
     def array(self, name: str) -> np.ndarray:
         return np.array([getattr(o, name) for o in self.outs])
@@ -229,8 +235,14 @@ def _brake_at_the_boundary(pipe: SafetyPipeline, target: np.ndarray, check: Call
         _drive(pipe, target, k, 1, run, check)
         k += 1
         assert k < 3000, "never braked"
-    assert pipe.mode is Mode.BRAKE
-    assert "braking to a stop" in run.verdicts("certify")[0][1].reason
+    v = run.verdicts("certify")[0][1]
+    assert "braking to a stop" in v.reason and v.outcome is Outcome.MODIFIED
+    # the certified part of the segment ends within the horizon, then the robot brakes
+    n_brake = 0
+    while pipe.mode is not Mode.BRAKE:
+        _drive(pipe, None, k, 1, run, check)
+        k, n_brake = k + 1, n_brake + 1
+        assert n_brake <= pipe.horizon_ticks, "no brake within the segment's horizon"
     n_quiet = int(np.ceil(pipe.limits.worst_braking_time_s() / DT)) + 2
     _drive(pipe, None, k, n_quiet, run, check)
     k += n_quiet
@@ -261,7 +273,8 @@ def test_unsafe_target_brakes_to_rest_keeping_the_margins(bad: str) -> None:
 
     run, _ = _brake_at_the_boundary(pipe, target, check)
     assert len(run.verdicts("certify")) >= 2
-    assert all(v.ok for _, v in run.submitted)  # the target itself is valid: only certification refuses it
+    # the target itself is valid: only certification shortens it (to its certified stop) or refuses it
+    assert all(v.ok or v.stage == "certify" for _, v in run.submitted)
     _assert_within_limits(pipe, run, np.zeros((1, 6)))
     assert worst["spoon"] >= -1e-9 and worst["arm"] >= -1e-9, worst
     assert worst["ws"] <= 1e-9, worst
@@ -278,7 +291,7 @@ def test_safe_target_resumes_after_a_certify_brake(bad: str) -> None:
     pipe = _pipeline()
     run, k = _brake_at_the_boundary(pipe, BELOW_TABLE if bad == "below_table" else OUTSIDE_WORKSPACE)
     resumed = _drive(pipe, HOME, k, 2000)
-    assert resumed.submitted and all(v.ok for _, v in resumed.submitted)
+    assert resumed.submitted and all(v.ok or v.stage == "certify" for _, v in resumed.submitted)
     first = resumed.ticks.index(resumed.submitted[0][0])
     assert resumed.modes[first] is Mode.TRACK and resumed.modes[first - 1] is Mode.HOLD
     _assert_within_limits(pipe, resumed, run.outs[-1].ddq[None, :])
@@ -342,8 +355,9 @@ def test_empty_spoon_is_not_levelled() -> None:
 
 
 def test_silent_policy_brakes_to_rest_then_stops() -> None:
-    """One far target, then silence: past hold_after_s while moving a 'watchdog' verdict brakes the
-    robot to rest within the limits; past stop_after_s the output says stop, at the held pose."""
+    """One far target, then silence: the committed segment ends in its certified stop (moving fast at
+    the end of the horizon, at rest within the worst braking time after it), past hold_after_s a
+    'watchdog' verdict says so; past stop_after_s the output says stop, at the held pose."""
     pipe = _pipeline()
     wd = pipe.watchdog
     run = _drive(pipe, lambda k: ENTRY_ABOVE if k == 0 else None, 0, 560)
@@ -351,9 +365,11 @@ def test_silent_policy_brakes_to_rest_then_stops() -> None:
     k_hold, v_hold = hits[0]
     assert k_hold * DT > wd.hold_after_s and (k_hold - 1) * DT <= wd.hold_after_s + 1e-9
     assert not v_hold.ok and "silent" in v_hold.reason
-    assert np.max(np.abs(run.outs[k_hold - 1].dq)) > 0.3  # it was moving when the silence hit
-    held = [k for k, m in zip(run.ticks, run.modes, strict=True) if m is Mode.HOLD and k > k_hold]
-    assert held and held[0] * DT <= k_hold * DT + pipe.limits.worst_braking_time_s() + DT
+    k_end = pipe.horizon_ticks - 1  # the last tracked row
+    assert run.modes[k_end] is Mode.TRACK and run.modes[k_end + 1] is Mode.BRAKE
+    assert np.max(np.abs(run.outs[k_end].dq)) > 0.3  # it was moving when the segment ended
+    held = [k for k, m in zip(run.ticks, run.modes, strict=True) if m is Mode.HOLD and k > k_end]
+    assert held and held[0] * DT <= k_end * DT + pipe.limits.worst_braking_time_s() + DT
     stops = [k for k, o in zip(run.ticks, run.outs, strict=True) if o.stop]
     assert stops and stops[0] * DT > wd.stop_after_s and (stops[0] - 1) * DT <= wd.stop_after_s + 1e-9
     _assert_within_limits(pipe, Run(run.ticks[: stops[0]], run.outs[: stops[0]]), np.zeros((1, 6)))

@@ -1,0 +1,184 @@
+"""Committed segments and the servo-side follower.
+
+A ``Segment`` is a table of servo setpoints, one per servo period from ``t0``: the planned motion
+toward a target, then the certified jerk-limited stop at its end, and (implicitly) rest at the
+last row from then on. The planner (``safety.pipeline``) builds and certifies a segment once per
+new target; the servo loop only samples the committed one (``SegmentFollower``), with cheap
+checks: finite, within the joint limits, continuous with the last command.
+
+Everything here is plain numpy on small arrays, so the same follower runs in the servo process.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from safety.limits import JointLimits
+
+FloatArray = NDArray[np.float64]
+
+#: relative tolerance of the last-line velocity/acceleration check, absolute position tolerance [rad]
+LIMIT_REL_TOL = 1e-6
+POSITION_TOL_RAD = 1e-9
+
+
+class Mode(enum.IntEnum):
+    """What a setpoint row does (telemetry code 0, 1, 2)."""
+
+    TRACK = 0
+    BRAKE = 1
+    HOLD = 2
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Setpoints from ``t0`` [s], one every ``dt`` [s]: ``q``, ``dq``, ``ddq`` (n, 6) [rad, rad/s,
+    rad/s^2], ``mode`` (n,) int8 (``Mode``), ``dips`` (n,) bool (the spoon tip is below the rim over the
+    bowl at that row). The last row is at rest; past it the robot holds it. ``id`` counts the planner's
+    segments; ``t_obs`` is the time of the observation the target came from [s] (for latency)."""
+
+    id: int
+    t0: float
+    dt: float
+    q: FloatArray
+    dq: FloatArray
+    ddq: FloatArray
+    mode: NDArray[np.int8]
+    dips: NDArray[np.bool_]
+    t_obs: float = math.nan
+
+    @property
+    def rows(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def t_end(self) -> float:
+        """Time [s] of the last row (at rest from then on)."""
+        return self.t0 + (self.rows - 1) * self.dt
+
+    def index(self, t: float) -> int:
+        """The row of the servo tick at ``t`` [s] (clamped to the table)."""
+        i = int(round((t - self.t0) / self.dt))
+        return min(max(i, 0), self.rows - 1)
+
+    @staticmethod
+    def rest(q: FloatArray, t0: float, dt: float, seg_id: int = 0) -> Segment:
+        """Holding q (6,) [rad] from t0."""
+        z = np.zeros((1, 6))
+        return Segment(
+            seg_id,
+            t0,
+            dt,
+            np.array(q, dtype=np.float64).reshape(1, 6),
+            z.copy(),
+            z.copy(),
+            np.array([Mode.HOLD], dtype=np.int8),
+            np.zeros(1, dtype=bool),
+        )
+
+    def to_array(self) -> FloatArray:
+        """The rows packed as (n, 20): q, dq, ddq, mode, dips (for shared memory)."""
+        return np.concatenate(
+            [self.q, self.dq, self.ddq, self.mode[:, None].astype(np.float64), self.dips[:, None].astype(np.float64)],
+            axis=1,
+        )
+
+    @staticmethod
+    def from_array(seg_id: int, t0: float, dt: float, rows: FloatArray, t_obs: float = math.nan) -> Segment:
+        return Segment(
+            seg_id,
+            t0,
+            dt,
+            rows[:, 0:6].copy(),
+            rows[:, 6:12].copy(),
+            rows[:, 12:18].copy(),
+            rows[:, 18].astype(np.int8),
+            rows[:, 19] > 0.5,
+            t_obs,
+        )
+
+
+#: columns of a packed segment row (Segment.to_array)
+ROW_WIDTH = 20
+
+
+@dataclass
+class Sample:
+    """One servo setpoint from the committed segment: q, dq, ddq (6,), its ``mode``, whether the tip
+    dips there, the segment's id, and ``check``: '' or why the last-line check refused it."""
+
+    q: FloatArray
+    dq: FloatArray
+    ddq: FloatArray
+    mode: int
+    dips: bool
+    segment_id: int
+    switched: bool
+    check: str
+
+
+class SegmentFollower:
+    """Samples the committed segment at each servo tick's scheduled time and checks the setpoint.
+
+    ``offer`` hands it a new certified segment (it becomes current at its ``t0``; one whose ``t0``
+    has already passed is refused: the robot keeps the old one and brakes at its end). The check:
+    finite; within the position, velocity and acceleration limits; and continuous with the last
+    command (no joint moves more than its velocity limit allows over the ticks since).
+    """
+
+    def __init__(self, limits: JointLimits, dt: float) -> None:
+        self.limits = limits
+        self.dt = dt
+        self.current = Segment.rest(np.zeros(6), 0.0, dt)
+        self.pending: Segment | None = None
+        self.refused = 0
+        self._last_q: FloatArray | None = None
+        self._last_t = 0.0
+        self._vmax_tol = limits.velocity_max * (1 + LIMIT_REL_TOL)
+        self._amax_tol = limits.acceleration_max * (1 + LIMIT_REL_TOL)
+
+    def reset(self, seg: Segment) -> None:
+        self.current, self.pending = seg, None
+        self._last_q = None
+
+    def offer(self, seg: Segment, now: float) -> bool:
+        """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past."""
+        if seg.t0 < now - 0.5 * self.dt:
+            self.refused += 1
+            return False
+        self.pending = seg
+        return True
+
+    def sample(self, t: float) -> Sample:
+        """The setpoint for the servo tick scheduled at ``t`` [s]."""
+        switched = False
+        p = self.pending
+        if p is not None and t >= p.t0 - 0.5 * self.dt:
+            self.current, self.pending, switched = p, None, True
+        seg = self.current
+        i = seg.index(t)
+        q, dq, ddq = seg.q[i], seg.dq[i], seg.ddq[i]
+        check = self._check(q, dq, ddq, t)
+        self._last_q, self._last_t = q, t
+        return Sample(q, dq, ddq, int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, check)
+
+    def _check(self, q: FloatArray, dq: FloatArray, ddq: FloatArray, t: float) -> str:
+        if not math.isfinite(float(q.sum() + dq.sum() + ddq.sum())):
+            return "setpoint is not finite"
+        lim = self.limits
+        if (q < lim.position_min - POSITION_TOL_RAD).any() or (q > lim.position_max + POSITION_TOL_RAD).any():
+            return "setpoint outside position limits"
+        if (np.abs(dq) > self._vmax_tol).any():
+            return "setpoint velocity over its limit"
+        if (np.abs(ddq) > self._amax_tol).any():
+            return "setpoint acceleration over its limit"
+        if self._last_q is not None:
+            ticks = max(1.0, round((t - self._last_t) / self.dt))
+            if (np.abs(q - self._last_q) > self._vmax_tol * self.dt * ticks + 1e-9).any():
+                return "setpoint jumps from the last command (faster than the velocity limit)"
+        return ""

@@ -62,14 +62,50 @@ class MonotonicClock:
     ``time.sleep`` on a general-purpose kernel overshoots by 50-1000 us.
     """
 
-    def __init__(self, spin_s: float = 0.0003) -> None:
-        self._t0 = time.monotonic()
+    def __init__(self, spin_s: float = 0.0003, epoch: float | None = None, offset: float = 0.0) -> None:
+        self._t0 = time.monotonic() if epoch is None else epoch
+        self._offset = offset
         self._spin_s = spin_s
 
     def now(self) -> float:
-        return time.monotonic() - self._t0
+        """Seconds since ``epoch`` (a ``time.monotonic()`` reading, default: construction) plus ``offset``."""
+        return time.monotonic() - self._t0 + self._offset
 
     def sleep_until(self, t: float) -> None:
+        remaining = t - self.now()
+        if remaining > self._spin_s:
+            time.sleep(remaining - self._spin_s)
+        while self.now() < t:
+            pass
+
+
+class RealtimeSimClock:
+    """Sim physics paced to the wall clock: ``sleep_until(t)`` steps the world to sim time t, then
+    waits until wall time t. ``now()`` is wall time since ``epoch`` (a ``time.monotonic()`` reading,
+    default: construction) plus the world's time then, so lateness is real lateness.
+
+    ``physics_s`` accumulates the wall time spent stepping physics and ``last_physics_s`` is the
+    last call's: when stepping one servo period takes longer than the period, the physics (not the
+    control) cannot keep up with the wall clock.
+    """
+
+    def __init__(self, world: Steppable, epoch: float | None = None, spin_s: float = 0.0003) -> None:
+        self._sim = SimClock(world)
+        self._world = world
+        self._epoch = time.monotonic() if epoch is None else epoch
+        self._offset = world.time
+        self._spin_s = spin_s
+        self.physics_s = 0.0
+        self.last_physics_s = 0.0
+
+    def now(self) -> float:
+        return time.monotonic() - self._epoch + self._offset
+
+    def sleep_until(self, t: float) -> None:
+        t0 = time.perf_counter()
+        self._sim.sleep_until(t)
+        self.last_physics_s = time.perf_counter() - t0
+        self.physics_s += self.last_physics_s
         remaining = t - self.now()
         if remaining > self._spin_s:
             time.sleep(remaining - self._spin_s)

@@ -7,6 +7,7 @@ refilled, so the run's AFS is the paper's amount of food scooped.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,36 +16,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver
-from imrl_ctrl.clock import Clock, MonotonicClock, SimClock
+from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver, snapshot_decoder, snapshot_size
+from imrl_ctrl.clock import SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
 from imrl_ctrl.homing import ReturnHome
-from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.realtime import RealtimeExecutor
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
 from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
 from imrl_ctrl.sim.planning import heading, tip_pose
+from imrl_ctrl.sim.remote import RemoteWorld
 from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.telemetry import Telemetry
-
-
-class RealtimeSimClock:
-    """Sim physics paced to the wall clock: ``sleep_until(t)`` steps the world to sim time t, then
-    waits until wall time t. ``now()`` is wall time since start, so lateness is real lateness."""
-
-    def __init__(self, world: World) -> None:
-        self._sim = SimClock(world)
-        self._wall = MonotonicClock()
-        self._offset = world.time
-
-    def now(self) -> float:
-        return self._wall.now() + self._offset
-
-    def sleep_until(self, t: float) -> None:
-        self._sim.sleep_until(t)
-        self._wall.sleep_until(t - self._offset)
 
 
 def home_q(
@@ -72,22 +57,36 @@ class RunResult:
     contact_sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = field(default_factory=list)
 
 
-def loop_stats(loop: RateLoop | None, telemetry: Telemetry, inference_s: list[float]) -> dict[str, Any]:
-    late = telemetry.column("lateness") * 1e3
-    pol = np.array(inference_s) * 1e3
-    stats: dict[str, Any] = {
-        "ticks": telemetry.ticks,
-        "missed_deadlines": loop.missed if loop else 0,
-        "late_ticks": loop.late_ticks if loop else 0,
-        "telemetry_dropped": telemetry.dropped,
+def _pcts(arr: NDArray[np.float64]) -> dict[str, float]:
+    return {
+        "p50": float(np.percentile(arr, 50)),
+        "p99": float(np.percentile(arr, 99)),
+        "max": float(arr.max()),
     }
+
+
+def loop_stats(ex: Any, telemetry: Telemetry) -> dict[str, Any]:
+    """Ticks, missed deadlines, lateness and policy act() time of a run (either executor); for a
+    realtime run also the physics' real-time factor and the servo process's scheduling."""
+    late = telemetry.column("lateness") * 1e3
+    pol = np.array(ex.inference_s) * 1e3
+    stats: dict[str, Any] = {"ticks": telemetry.ticks, "telemetry_dropped": telemetry.dropped}
+    servo = getattr(ex, "servo_stats", None)
+    if servo is not None:  # realtime: the servo process counted its own deadlines
+        stats.update(missed_deadlines=servo.get("missed", 0), late_ticks=servo.get("late_ticks", 0))
+        wall, phys, sim = servo.get("wall_s", 0.0), servo.get("physics_s", 0.0), servo.get("sim_s", math.nan)
+        # sim seconds one wall second of stepping gives: below 1 the physics cannot keep up with the wall clock
+        stats["physics_realtime_factor"] = (wall / phys) if phys > 0 else math.inf
+        stats["physics_busy_fraction"] = (phys / wall) if wall > 0 else math.nan
+        stats["servo_process"] = getattr(ex, "servo_report", {})
+        stats["refused_segments"] = servo.get("refused_segments", 0)
+        stats["sim_s"] = sim
+    else:
+        loop = ex.loop
+        stats.update(missed_deadlines=loop.missed if loop else 0, late_ticks=loop.late_ticks if loop else 0)
     for name, arr in (("lateness_ms", late), ("policy_act_ms", pol)):
         if arr.size:
-            stats[name] = {
-                "p50": float(np.percentile(arr, 50)),
-                "p99": float(np.percentile(arr, 99)),
-                "max": float(arr.max()),
-            }
+            stats[name] = _pcts(arr)
     return stats
 
 
@@ -103,11 +102,13 @@ def run_scoops(
     masks: bool = False,
     on_scoop: Callable[[ScoopResult, float], None] | None = None,
     on_pipeline: Callable[[Any], None] | None = None,
+    max_wall_s: float | None = None,
 ) -> RunResult:
     """Run ``cfg.scoops`` sequential scoops and score each. ``frames`` renders a contact sheet
     (skipped in realtime mode, where rendering in the servo thread would make ticks late).
     ``masks``: the observer also renders ground-truth food masks into the privileged observation
-    (for recorders; needs a policy with ``needs_frames``)."""
+    (for recorders; needs a policy with ``needs_frames``). ``max_wall_s``: no new scoop starts once the
+    scoops have run this long (wall time), for fixed-duration profiling."""
     wall0 = time.perf_counter()
     world = World(SceneSpec(bowl, food, cfg.fill_fraction, cfg.seed, cfg.sim))
     home = home_q(world, robot)
@@ -116,7 +117,6 @@ def run_scoops(
     world.settle(cfg.sim.settle_s)
     ex_cfg = cfg.executor
     backend = MujocoBackend(world, 1.0 / ex_cfg.servo_hz)
-    clock: Clock = RealtimeSimClock(world) if cfg.realtime else SimClock(world)
     observer = SimObserver(world, k=1, frames=policy.needs_frames, size=cfg.sim.render_size_px, masks=masks)
     pipeline = build_pipeline(
         cfg.safety,
@@ -129,78 +129,101 @@ def run_scoops(
     )
     if on_pipeline is not None:  # for benchmarks that read the pipeline's models after the run
         on_pipeline(pipeline)
-    ex = Executor(backend, policy, observer, pipeline, clock, ex_cfg, telemetry, realtime=cfg.realtime)
+    ex: Executor | RealtimeExecutor
+    io: Any
+    if cfg.realtime:  # the servo loop and the world in their own process; this one renders and plans
+        ex = RealtimeExecutor(
+            backend,
+            world,
+            policy,
+            observer,
+            pipeline,
+            ex_cfg,
+            telemetry,
+            snapshot_decoder(world),
+            snapshot_size=snapshot_size(world),
+        )
+        io = RemoteWorld(world, ex)
+    else:
+        ex = Executor(backend, policy, observer, pipeline, SimClock(world), ex_cfg, telemetry)
+        io = world
     results: list[ScoopResult] = []
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
     render = frames and not cfg.realtime
     sim0 = world.time
     loop0 = time.perf_counter()
     with backend:
-        ex.start()
-        for i in range(cfg.scoops):
-            if ex.state is not State.RUNNING:  # e.g. the layer refused to start from this pose
-                break
-            pos0 = world.particle_positions()
-            outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
-            world.contact_log.reset()
-            ex.new_segment(seed=cfg.seed * 10_000 + i)
-            t_start = world.time
-            seen: set[str] = set()
+        try:
+            ex.start()
+            for i in range(cfg.scoops):
+                if ex.state is not State.RUNNING:  # e.g. the layer refused to start from this pose
+                    break
+                pos0 = io.particle_positions()
+                outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active
+                io.contact_log.reset()
+                ex.new_segment(seed=cfg.seed * 10_000 + i)
+                t_start = io.time
+                seen: set[str] = set()
 
-            def done(target: Any, i: int = i, seen: set[str] = seen) -> bool:
-                if target is None:
-                    return False
-                if render and target.phase in ("drag", "lift") and target.phase not in seen:
-                    seen.add(target.phase)
-                    sheet.append((f"scoop {i + 1} {target.phase}", observer.render(observer.capture())))
-                return bool(target.done)
+                def done(target: Any, i: int = i, seen: set[str] = seen) -> bool:
+                    if target is None:
+                        return False
+                    if render and target.phase in ("drag", "lift") and target.phase not in seen:
+                        seen.add(target.phase)
+                        sheet.append((f"scoop {i + 1} {target.phase}", observer.render(observer.capture())))
+                    return bool(target.done)
 
-            seg = ex.run_until(done, cfg.scoop_timeout_s)
-            completed = seg.reason == "done"
-            if seg.reason != "fault":
-                hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)
-                completed = completed and hold.reason != "fault"
-            pos, vel = world.particle_positions(), world.particle_velocities()
-            dish_p, dish_R = world.dish_pose()
-            scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & world.active
-            outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & world.active
-            log = world.contact_log
-            res = score_scoop(
-                i,
-                scooped=scooped,
-                outside_bowl=outside,
-                outside_before=outside0,
-                volume_each_m3=world.particles.volume_each_m3,
-                bowl_volume_m3=world.bowl.volume_m3,
-                max_spoon_bowl_force_n=log.max_spoon_bowl_force_n,
-                arm_contact=log.arm_contact,
-                cfg=cfg.metrics,
-                duration_s=world.time - t_start,
-                policy_phase=seg.last_target.phase if seg.last_target else "",
-                completed=completed,
-            )
-            results.append(res)
-            telemetry.event(world.time, "scoop", **res.as_dict(), plan=getattr(policy, "plan_info", None))
-            if render:
-                sheet.append((f"scoop {i + 1} held: {res.scooped_count} in spoon", observer.render(observer.capture())))
-            world.remove_particles(scooped)
-            if on_scoop is not None:
-                on_scoop(res, world.time - sim0)
-            if ex.state is not State.RUNNING:
-                break
-        ex.stop()
+                seg = ex.run_until(done, cfg.scoop_timeout_s)
+                completed = seg.reason == "done"
+                if seg.reason != "fault":
+                    hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)
+                    completed = completed and hold.reason != "fault"
+                pos, vel = io.particle_positions(), io.particle_velocities()
+                dish_p, dish_R = io.dish_pose()
+                scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & io.active
+                outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active
+                log = io.contact_log
+                res = score_scoop(
+                    i,
+                    scooped=scooped,
+                    outside_bowl=outside,
+                    outside_before=outside0,
+                    volume_each_m3=world.particles.volume_each_m3,
+                    bowl_volume_m3=world.bowl.volume_m3,
+                    max_spoon_bowl_force_n=log.max_spoon_bowl_force_n,
+                    arm_contact=log.arm_contact,
+                    cfg=cfg.metrics,
+                    duration_s=io.time - t_start,
+                    policy_phase=seg.last_target.phase if seg.last_target else "",
+                    completed=completed,
+                )
+                results.append(res)
+                telemetry.event(io.time, "scoop", **res.as_dict(), plan=getattr(policy, "plan_info", None))
+                if render:
+                    sheet.append(
+                        (f"scoop {i + 1} held: {res.scooped_count} in spoon", observer.render(observer.capture()))
+                    )
+                io.remove_particles(scooped)
+                if on_scoop is not None:
+                    on_scoop(res, io.time - sim0)
+                if ex.state is not State.RUNNING:
+                    break
+                if max_wall_s is not None and time.perf_counter() - loop0 >= max_wall_s:
+                    break
+        finally:
+            ex.stop()  # always: the robot stopped, a servo process finished
     return RunResult(
         scoops=results,
         metrics=summarize(results) if results else None,
         executor_state=ex.state.value,
         fault=ex.fault,
         loop={
-            **loop_stats(ex.loop, telemetry, ex.inference_s),
+            **loop_stats(ex, telemetry),
             "safety": cfg.safety,
             "interventions": dict(pipeline.interventions),
             "watchdog": dict(pipeline.watchdog.counters),
         },
-        sim_seconds=world.time - sim0,
+        sim_seconds=io.time - sim0,
         wall_seconds=time.perf_counter() - wall0,
         loop_wall_seconds=time.perf_counter() - loop0,
         particles=world.particle_count,

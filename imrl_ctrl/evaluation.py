@@ -40,7 +40,7 @@ from imrl_ctrl.config import (
     load_safety,
 )
 from imrl_ctrl.eval_store import EpisodeRecord, Group, RecordKey, digest
-from imrl_ctrl.executor import Policy
+from imrl_ctrl.types import Policy
 
 GROUPS: tuple[Group, ...] = ("seen", "unseen", "afs")
 MAX_EPISODES = 10_000  # episode indices must stay below the seed formula's 10_000 slot

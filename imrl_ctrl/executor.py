@@ -1,21 +1,19 @@
-"""The executor: a policy loop (~10 Hz) that hands its latest joint target to a servo loop
-(500 Hz) that runs the safety pipeline and commands the backend.
+"""The executor on simulated time: a policy loop (~10 Hz) that plans and certifies a segment per
+target, and a servo loop (500 Hz) that samples the committed segment and commands the backend, in
+one process on one clock (deterministic for a seed, as fast as the physics allows).
 
-Lifecycle: IDLE -> RUNNING -> STOPPING -> STOPPED | FAULTED. In simulation both loops run in
-one thread on the SimClock (deterministic for a seed); with ``realtime`` the policy runs in its
-own thread, so the servo loop never waits on inference: it takes the newest target when one
-has arrived and keeps servoing the last safe one otherwise.
+Lifecycle: IDLE -> RUNNING -> STOPPING -> STOPPED | FAULTED. The executor owns the backend and
+deadline watchdogs; an exception in the policy, the pipeline or the backend is a fault: the robot
+is stopped and the state is FAULTED, with the exception named. ``imrl_ctrl.realtime`` runs the same
+two loops in two processes on the wall clock.
 """
 
 from __future__ import annotations
 
 import enum
-import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
 
 import numpy as np
 
@@ -24,34 +22,8 @@ from imrl_ctrl.clock import Clock
 from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.telemetry import Telemetry
-from imrl_ctrl.types import JointTarget, Observation, Setpoint, frozen_array
-from safety.pipeline import Outcome, Pipeline, Verdict
-
-
-class Policy(Protocol):
-    name: str
-    needs_frames: bool
-
-    def reset(self, *, seed: int | None = None) -> None: ...
-
-    def act(self, obs: Observation) -> JointTarget | None:
-        """Pure compute: no I/O, no sleep. None: no target this period (the policy is silent)."""
-        ...
-
-
-#: in realtime mode, how long a thread may hold the GIL before the servo loop can take it [s]
-GIL_SWITCH_INTERVAL_S = 1e-4
-
-
-class ObservationSource(Protocol):
-    """Where observations come from: ``capture`` is cheap and runs in the servo loop; ``observe``
-    (rendering, history) may run in the policy thread."""
-
-    def capture(self) -> Any: ...
-
-    def observe(self, snapshot: Any) -> Observation: ...
-
-    def reset(self) -> None: ...
+from imrl_ctrl.types import JointTarget, ObservationSource, Policy, Setpoint, frozen_array
+from safety.pipeline import Outcome, Pipeline, Plan, Verdict
 
 
 class State(enum.Enum):
@@ -71,69 +43,73 @@ class SegmentResult:
     last_target: JointTarget | None
 
 
-class _PolicyThread:
-    """Realtime mode: runs observe + act off the servo thread; newest snapshot in, newest target out."""
+def raised(what: str, err: BaseException) -> str:
+    return f"{what} raised {type(err).__name__}: {err}"
 
-    def __init__(self, policy: Policy, observer: ObservationSource, on_error: Callable[[BaseException], None]) -> None:
-        self._policy, self._observer, self._on_error = policy, observer, on_error
-        self._cv = threading.Condition()
-        self._snap: Any = None
-        self._target: JointTarget | None = None
-        self._stop = False
-        self._busy = False
+
+class StepError(Exception):
+    """A policy step failed; the message is the fault reason (which part raised what)."""
+
+
+def guarded(what: str, fn: Callable[[], object]) -> object:
+    """``fn()``, with any exception turned into a StepError naming ``what``."""
+    try:
+        return fn()
+    except Exception as err:
+        raise StepError(raised(what, err)) from err
+
+
+class Lifecycle:
+    """What both executors share: the state machine, fault handling and the bookkeeping of the
+    verdicts of each new target."""
+
+    def __init__(self, policy: Policy, observer: ObservationSource, pipeline: Pipeline, telemetry: Telemetry) -> None:
+        self.policy, self.observer, self.pipeline, self.telemetry = policy, observer, pipeline, telemetry
+        self.state = State.IDLE
+        self.fault: str | None = None
+        self.policy_steps = 0
+        self.rejected_targets = 0
         self.inference_s: list[float] = []
-        self._thread = threading.Thread(target=self._loop, name="policy", daemon=True)
-        self._thread.start()
+        self._last_target: JointTarget | None = None
 
-    def post(self, snap: Any) -> None:
-        with self._cv:
-            self._snap = snap  # a newer snapshot replaces one not yet taken
-            self._cv.notify()
+    def now(self) -> float:
+        raise NotImplementedError
 
-    def take(self) -> JointTarget | None:
-        with self._cv:
-            t, self._target = self._target, None
-            return t
+    def _stop_robot(self, reason: str) -> None:
+        raise NotImplementedError
 
-    def drain(self, timeout_s: float = 5.0) -> None:
-        """Wait until the thread holds no snapshot and is not acting (between scoops), then drop
-        any target it produced: the next segment starts clean."""
-        with self._cv:
-            self._cv.wait_for(lambda: self._snap is None and not self._busy, timeout=timeout_s)
-            self._target = None
+    def _fault(self, reason: str) -> None:
+        self.fault = reason
+        try:
+            self._stop_robot(reason)
+        finally:
+            self.state = State.FAULTED
+            self.telemetry.event(self.now(), "fault", reason=reason)
+            self.telemetry.event(self.now(), "state", state=self.state.value)
 
-    def close(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        self._thread.join(timeout=2.0)
+    def _intervention(self, now: float, v: Verdict) -> None:
+        outcome = v.outcome.value if v.outcome is not None else ""
+        self.telemetry.event(
+            now, "intervention", stage=v.stage, outcome=outcome, reason=v.reason, magnitude=round(v.magnitude, 6)
+        )
 
-    def _loop(self) -> None:
-        while True:
-            with self._cv:
-                while self._snap is None and not self._stop:
-                    self._cv.wait()
-                if self._stop or self._snap is None:
-                    return
-                snap, self._snap = self._snap, None
-                self._busy = True
-            try:
-                t0 = time.perf_counter()
-                target = self._policy.act(self._observer.observe(snap))
-                self.inference_s.append(time.perf_counter() - t0)
-            except Exception as err:  # a policy bug must stop the robot, not kill the thread silently
-                self._on_error(err)
-                with self._cv:
-                    self._busy = False
-                    self._cv.notify_all()
-                return
-            with self._cv:
-                self._target = target
-                self._busy = False
-                self._cv.notify_all()
+    def _record_plan(self, now: float, plan: Plan) -> None:
+        for v in plan.verdicts:
+            if not v.ok:
+                self._intervention(now, v)
+        if plan.verdict.outcome is Outcome.REJECTED:
+            self.rejected_targets += 1
+
+    def new_segment(self, seed: int | None = None) -> None:
+        """Between scoops: the policy is reset with ``seed``, the observation history cleared, the
+        spoon emptied; the robot keeps following its committed segment (and holds at its end)."""
+        self.policy.reset(seed=seed)
+        self._last_target = None
+        self.observer.reset()
+        self.pipeline.new_segment()
 
 
-class Executor:
+class Executor(Lifecycle):
     def __init__(
         self,
         backend: Backend,
@@ -143,23 +119,19 @@ class Executor:
         clock: Clock,
         config: ExecutorConfig,
         telemetry: Telemetry,
-        realtime: bool = False,
     ) -> None:
-        self.backend, self.policy, self.observer, self.pipeline = backend, policy, observer, pipeline
-        self.clock, self.cfg, self.telemetry, self.realtime = clock, config, telemetry, realtime
-        self.state = State.IDLE
+        super().__init__(policy, observer, pipeline, telemetry)
+        self.backend, self.clock, self.cfg = backend, clock, config
         self.servo_period_s = 1.0 / config.servo_hz
         self.policy_period_s = 1.0 / config.policy_hz
         self.loop: RateLoop | None = None
-        self.fault: str | None = None
         self._next_policy_t = 0.0
-        self._last_target: JointTarget | None = None
-        self._thread: _PolicyThread | None = None
-        self._thread_error: BaseException | None = None
-        self.policy_steps = 0
-        self.rejected_targets = 0
-        self.inference_s: list[float] = []
-        self._switch_interval = sys.getswitchinterval()
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def _stop_robot(self, reason: str) -> None:
+        self.backend.stop(reason)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -169,34 +141,16 @@ class Executor:
         now = self.clock.now()
         verdict = self.pipeline.reset(np.asarray(st.q), now)
         self.loop = RateLoop(self.clock, self.servo_period_s, t0=now)
+        self.state = State.RUNNING
         if not verdict.ok:  # the layer cannot certify any motion from here: do not start
-            self.state = State.RUNNING
             self._intervention(now, verdict)
             self._fault(verdict.reason)
             return
         self._next_policy_t = now
-        if self.realtime:
-            # The policy thread shares the GIL with the servo loop: with CPython's default 5 ms
-            # switch interval a busy policy could hold the servo for 5 ms at a time (2.5 periods).
-            self._switch_interval = sys.getswitchinterval()
-            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-            self._thread = _PolicyThread(self.policy, self.observer, self._on_thread_error)
-        self.state = State.RUNNING
         self.telemetry.event(now, "state", state=self.state.value)
-
-    def _on_thread_error(self, err: BaseException) -> None:
-        self._thread_error = err
-
-    def _close_thread(self) -> None:
-        if self._thread is not None:
-            self._thread.close()
-            self.inference_s.extend(self._thread.inference_s)
-            self._thread = None
-            sys.setswitchinterval(self._switch_interval)
 
     def stop(self) -> None:
         """Normal end: STOPPING, the robot stopped, STOPPED (a FAULTED executor stays FAULTED)."""
-        self._close_thread()
         if self.state in (State.STOPPED, State.FAULTED, State.IDLE):
             self.backend.stop("executor stopped")
             return
@@ -205,50 +159,30 @@ class Executor:
         self.state = State.STOPPED
         self.telemetry.event(self.clock.now(), "state", state=self.state.value)
 
-    def _fault(self, reason: str) -> None:
-        self.fault = reason
-        self.backend.stop(reason)
-        self._close_thread()
-        self.state = State.FAULTED
-        self.telemetry.event(self.clock.now(), "fault", reason=reason)
-        self.telemetry.event(self.clock.now(), "state", state=self.state.value)
-
     def new_segment(self, seed: int | None = None) -> None:
-        """Between scoops: the policy (once its thread is idle) is reset with ``seed`` and the
-        observation history cleared; the servo keeps holding the last safe target."""
-        if self._thread is not None:
-            self._thread.drain()
-        self.policy.reset(seed=seed)
-        self._last_target = None
-        self.observer.reset()
-        self.pipeline.new_segment()
-        now = self.clock.now()
-        self._next_policy_t = now
+        super().new_segment(seed)
+        self._next_policy_t = self.clock.now()
 
     # --- the loops --------------------------------------------------------------------------------
-    def _policy_step(self, now: float) -> None:
-        snap = self.observer.capture()
-        if self._thread is not None:
-            self._thread.post(snap)
-            return
+    def _policy_step(self, now: float, tick_t: float) -> None:
         t0 = time.perf_counter()
-        target = self.policy.act(self.observer.observe(snap))
+        target = guarded("policy", lambda: self.policy.act(self.observer.observe(self.observer.capture())))
         self.inference_s.append(time.perf_counter() - t0)
-        self._submit(target, now)
-
-    def _submit(self, target: JointTarget | None, now: float) -> None:
         self.policy_steps += 1
         if target is None:  # the policy had nothing to say this period
             return
+        if not isinstance(target, JointTarget):
+            raise StepError(f"policy returned {type(target).__name__}, not a JointTarget or None")
         self._last_target = target
-        verdict = self.pipeline.submit(target.q, target.t_obs, now)
-        if not verdict.ok:
-            if verdict.outcome is Outcome.REJECTED:
-                self.rejected_targets += 1
-            self._intervention(now, verdict)
+        plan = guarded("planning", lambda: self._plan(target, now, tick_t))
+        self._record_plan(now, plan)  # type: ignore[arg-type]
 
-    def _intervention(self, now: float, v: Verdict) -> None:
-        self.telemetry.event(now, "intervention", stage=v.stage, reason=v.reason, magnitude=round(v.magnitude, 6))
+    def _plan(self, target: JointTarget, now: float, tick_t: float) -> Plan:
+        """Plan and certify a segment that takes over at this servo tick (``tick_t``, its deadline)."""
+        plan = self.pipeline.plan(target.q, target.t_obs, now, tick_t)
+        if plan.segment is not None:
+            self.pipeline.committed_to(plan.segment, self.pipeline.follower.offer(plan.segment, tick_t))
+        return plan
 
     def run_until(self, done: Callable[[JointTarget | None], bool], timeout_s: float) -> SegmentResult:
         """Run both loops until ``done(last_target)`` is true, ``timeout_s`` passes, or a fault."""
@@ -262,67 +196,19 @@ class Executor:
             dt_wait = time.perf_counter() - t_wait
             now = tick.actual
             dt_policy = 0.0
-            if self._thread_error is not None:
-                self._fault(f"policy raised {type(self._thread_error).__name__}: {self._thread_error}")
-                return SegmentResult("fault", now, self._last_target)
             if now >= self._next_policy_t - 1e-9:
                 behind = max(0, int((now - self._next_policy_t) // self.policy_period_s))
                 self._next_policy_t += self.policy_period_s * (1 + behind)
                 t0 = time.perf_counter()
                 try:
-                    self._policy_step(now)
-                except Exception as err:  # a policy bug stops the robot and the run, with its reason
-                    self._fault(f"policy raised {type(err).__name__}: {err}")
+                    self._policy_step(now, tick.scheduled)
+                except StepError as err:  # a policy or planner bug stops the robot and the run, with its reason
+                    self._fault(str(err))
                     return SegmentResult("fault", now, self._last_target)
                 dt_policy = time.perf_counter() - t0
-            if self._thread is not None:
-                target = self._thread.take()
-                if target is not None:
-                    self._submit(target, now)
-            t0 = time.perf_counter()
-            out = self.pipeline.step(now)
-            t1 = time.perf_counter()
-            for v in out.verdicts:
-                self._intervention(now, v)
-            if out.stop:
-                self._fault("safety layer stopped the robot: " + "; ".join(v.reason for v in out.verdicts))
-                return SegmentResult("fault", now, self._last_target)
-            sp = Setpoint(t=now, q=frozen_array(out.q), dq=frozen_array(out.dq), ddq=frozen_array(out.ddq))
-            try:
-                self.backend.command(sp)
-                state = self.backend.read_state()
-            except BackendError as err:
-                self.pipeline.watchdog.backend(False, str(err))
-                self._fault(f"backend error: {err}")
-                return SegmentResult("fault", now, self._last_target)
-            t2 = time.perf_counter()
-            goal = out.goal if out.goal is not None else out.q
-            tm = self.pipeline.times
-            self.telemetry.tick(
-                (
-                    tick.scheduled,
-                    tick.actual,
-                    tick.lateness,
-                    dt_policy,
-                    t1 - t0 + tm.validate + tm.level_ik,
-                    t2 - t1,
-                    dt_wait,
-                    tm.validate,
-                    tm.level_ik,
-                    tm.timing,
-                    tm.certify,
-                    tm.samples,
-                    float(out.mode),
-                    float(out.loaded),
-                ),
-                (goal, out.q, out.dq, out.ddq, np.asarray(state.q), np.asarray(state.dq)),
-            )
-            tm.clear()
-            reason = self.pipeline.watchdog.backend(state.protective_stop, state.fault)
-            if reason is not None:
-                self._fault(reason)
-                return SegmentResult("fault", now, self._last_target)
-            reason = self.pipeline.watchdog.deadlines(loop.consecutive_late)
+            reason = self._servo_tick(tick.scheduled, tick.actual, tick.lateness, dt_policy, dt_wait)
+            if reason is None and (r := self.pipeline.watchdog.deadlines(loop.consecutive_late)) is not None:
+                reason = r
             if reason is not None:
                 self._fault(reason)
                 return SegmentResult("fault", now, self._last_target)
@@ -330,3 +216,59 @@ class Executor:
                 return SegmentResult("done", now, self._last_target)
             if now >= t_end:
                 return SegmentResult("timeout", now, self._last_target)
+
+    def _servo_tick(
+        self, scheduled: float, now: float, lateness: float, dt_policy: float, dt_wait: float
+    ) -> str | None:
+        """Sample, check, command, record; the fault reason or None."""
+        t0 = time.perf_counter()
+        try:
+            out = self.pipeline.step(scheduled)  # the plan's time: a late tick samples its own slot
+        except Exception as err:
+            return raised("the safety layer", err)
+        t1 = time.perf_counter()
+        for v in out.verdicts:
+            self._intervention(now, v)
+        if out.stop:
+            return "safety layer stopped the robot: " + "; ".join(v.reason for v in out.verdicts)
+        sp = Setpoint(t=now, q=frozen_array(out.q), dq=frozen_array(out.dq), ddq=frozen_array(out.ddq))
+        try:
+            self.backend.command(sp)
+            state = self.backend.read_state()
+        except BackendError as err:
+            self.pipeline.watchdog.backend(False, str(err))
+            return f"backend error: {err}"
+        except Exception as err:
+            return raised("the backend", err)
+        t2 = time.perf_counter()
+        tm = self.pipeline.times
+        self.telemetry.tick(
+            (
+                scheduled,
+                now,
+                lateness,
+                dt_policy,
+                t1 - t0,
+                t2 - t1,
+                dt_wait,
+                tm.validate,
+                tm.level_ik,
+                tm.timing,
+                tm.certify,
+                tm.samples,
+                float(out.mode),
+                float(out.loaded),
+                dt_wait,
+                float(self.pipeline.follower.current.id),
+            ),
+            (
+                out.goal if out.goal is not None else out.q,
+                out.q,
+                out.dq,
+                out.ddq,
+                np.asarray(state.q),
+                np.asarray(state.dq),
+            ),
+        )
+        tm.clear()
+        return self.pipeline.watchdog.backend(state.protective_stop, state.fault)

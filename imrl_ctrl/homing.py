@@ -19,8 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imrl_ctrl.executor import Policy
-from imrl_ctrl.types import JointTarget, Observation, frozen_array
+from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
 #: home is reached when every joint is this close to it [rad] ...
 HOME_TOLERANCE_RAD = 0.01

@@ -8,9 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from imrl_ctrl.config import ConfigError
-from imrl_ctrl.executor import Policy
 from imrl_ctrl.sim.expert import ScriptedExpert
-from imrl_ctrl.types import JointTarget, Observation, frozen_array
+from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
 
 class PolicySpecError(ConfigError):

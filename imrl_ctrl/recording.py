@@ -23,11 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl import __version__
-from imrl_ctrl.executor import Policy
 from imrl_ctrl.sim.labels import fullness_of
 from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.types import JointTarget, Observation
+from imrl_ctrl.types import JointTarget, Observation, Policy
 from policies.demos import LAYOUT_VERSION, OBS_KEYS, demo_name
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 

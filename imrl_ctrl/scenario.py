@@ -378,7 +378,9 @@ def _evaluate(
         lo, hi = limits.position_min, limits.position_max
         pos_excess = float(np.max(np.maximum(lo - q, q - hi)))
         inv.append(Invariant("position past its limit [rad, < 0 inside]", pos_excess, 1e-9, pos_excess <= 1e-9))
-        jerk = np.diff(ddq, axis=0) / dt if len(ddq) > 1 else np.zeros((1, 6))
+        # over the time between the commands: a skipped servo deadline spans several periods of the plan
+        gaps = np.maximum(np.diff(tel.column("t_scheduled")), dt)[:, None]
+        jerk = np.diff(ddq, axis=0) / gaps if len(ddq) > 1 else np.zeros((1, 6))
         for name, arr, lim in (
             ("velocity", dq, limits.velocity_max),
             ("acceleration", ddq, limits.acceleration_max),

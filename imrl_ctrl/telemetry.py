@@ -19,7 +19,8 @@ from numpy.typing import NDArray
 #: per-tick columns: times [s], section timings [s], then 6-vectors [rad]
 #: dt_wait is the time spent in the clock's sleep_until: physics stepping in sim, idle in realtime
 #: dt_validate .. dt_certify: the safety stages' share of it (validate and level_ik run when a target
-#: arrives); certify_samples: configurations certified this tick; mode 0 tracking, 1 braking, 2 holding
+#: arrives); certify_samples: configurations certified this tick; mode 0 tracking, 1 braking, 2 holding;
+#: dt_physics: wall time stepping the physics for this tick; segment: the committed segment's id
 SCALARS = (
     "t_scheduled",
     "t_actual",
@@ -35,6 +36,8 @@ SCALARS = (
     "certify_samples",
     "mode",
     "loaded",
+    "dt_physics",
+    "segment",
 )
 VECTORS = ("q_target", "q_setpoint", "dq_setpoint", "ddq_setpoint", "q_measured", "dq_measured")
 
@@ -81,6 +84,18 @@ class Telemetry:
         for i, v in enumerate(vectors):
             self._vectors[self._n, i] = v
         self._n += 1
+
+    def extend(self, scalars: NDArray[np.float64], vectors: NDArray[np.float64]) -> None:
+        """Record many ticks at once: ``scalars`` (n, len(SCALARS)), ``vectors`` (n, len(VECTORS), 6)."""
+        n = min(scalars.shape[0], max(0, self.max_ticks - self._n))
+        self.dropped += scalars.shape[0] - n
+        if self._n + n > self._scalars.shape[0]:
+            grow = self._n + n - self._scalars.shape[0]
+            self._scalars = np.concatenate([self._scalars, np.zeros((grow, len(SCALARS)))])
+            self._vectors = np.concatenate([self._vectors, np.zeros((grow, len(VECTORS), 6))])
+        self._scalars[self._n : self._n + n] = scalars[:n]
+        self._vectors[self._n : self._n + n] = vectors[:n]
+        self._n += n
 
     def event(self, t: float, kind: str, **fields: Any) -> None:
         self.events.append({"t": round(float(t), 6), "kind": kind, **fields})

@@ -6,7 +6,7 @@ Arrays are float64 numpy arrays, never mutated after construction (they are made
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -113,3 +113,25 @@ class Observation:
     q_history: FloatArray
     frames: Frames | None = None
     privileged: Any = field(default=None, compare=False)
+
+
+class Policy(Protocol):
+    name: str
+    needs_frames: bool
+
+    def reset(self, *, seed: int | None = None) -> None: ...
+
+    def act(self, obs: Observation) -> JointTarget | None:
+        """Pure compute: no I/O, no sleep. None: no target this period (the policy is silent)."""
+        ...
+
+
+class ObservationSource(Protocol):
+    """Where observations come from: ``capture`` is cheap and runs in the servo loop; ``observe``
+    (rendering, history) may run in the policy thread."""
+
+    def capture(self) -> Any: ...
+
+    def observe(self, snapshot: Any) -> Observation: ...
+
+    def reset(self) -> None: ...

@@ -139,6 +139,8 @@ class Pipeline(Protocol):
 
     def committed_to(self, seg: Segment, accepted: bool) -> None: ...
 
+    def silence(self, now: float) -> tuple[bool, Verdict | None]: ...
+
     def step(self, now: float) -> PipelineOutput: ...
 
 
@@ -187,7 +189,7 @@ class _Base:
             )
         self.limits, self.dt, self.watchdog = limits, dt, wd
         self.hold_period_s, self.max_age_s = hold_period_s, max_age_s
-        self.horizon_ticks = int(round(horizon_s / dt))
+        self.horizon_ticks = round(horizon_s / dt)
         self.times = StageTimes()
         self.interventions: Counter[str] = Counter()
         self.follower = SegmentFollower(limits, dt)
@@ -273,29 +275,36 @@ class _Base:
         else:
             self.interventions["timing"] += 1
 
+    def silence(self, now: float) -> tuple[bool, Verdict | None]:
+        """The silence watchdog at ``now``: (stop, verdict). Holding needs nothing done (the committed
+        segment ends in its certified stop within the horizon); it is reported once per silence."""
+        if not self.silence_watchdog:
+            return False, None
+        action, why = self.watchdog.silence(now)
+        if action is Action.STOP:
+            self.interventions["watchdog"] += 1
+            return True, Verdict("watchdog", False, why)
+        if action is Action.HOLD and not self._silence_reported:
+            self._silence_reported = True
+            self.interventions["watchdog"] += 1
+            return False, Verdict("watchdog", False, f"braking to a stop: {why}", outcome=Outcome.MODIFIED)
+        return False, None
+
     def step(self, now: float) -> PipelineOutput:
         """One servo tick: sample the committed segment, check it, run the silence watchdog."""
-        verdicts: tuple[Verdict, ...] = ()
-        action, why = self.watchdog.silence(now) if self.silence_watchdog else (Action.OK, "")
+        stop, wv = self.silence(now)
         smp = self.follower.sample(now)
         if smp.dips and not self.loaded:
             self.loaded = True
         self._loaded_t = now
         self.mode = Mode(smp.mode)
-        if action is Action.STOP:
-            self.interventions["watchdog"] += 1
-            v = Verdict("watchdog", False, why)
-            return PipelineOutput(smp.q, smp.dq, smp.ddq, True, (v,), smp.mode, self.loaded, self._to)
-        if action is Action.HOLD and not self._silence_reported:
-            self._silence_reported = True
-            self.interventions["watchdog"] += 1
-            verdicts = (Verdict("watchdog", False, f"braking to a stop: {why}", outcome=Outcome.MODIFIED),)
+        verdicts: tuple[Verdict, ...] = () if wv is None else (wv,)
         if smp.check:
             self.interventions["last_line"] += 1
             verdicts = (*verdicts, Verdict("last_line", False, smp.check))
-        return PipelineOutput(
-            smp.q.copy(), smp.dq.copy(), smp.ddq.copy(), bool(smp.check), verdicts, smp.mode, self.loaded, self._to
-        )
+            stop = True
+        q, dq, ddq = smp.q.copy(), smp.dq.copy(), smp.ddq.copy()
+        return PipelineOutput(q, dq, ddq, stop, verdicts, smp.mode, self.loaded, self._to)
 
     def _validate(self, q: object, t_obs: float, now: float, plan: Plan) -> FloatArray | None:
         t0 = time.perf_counter()
@@ -413,7 +422,7 @@ class SafetyPipeline(_Base):
             max_samples=max_samples,
         )
         self.projection_lead_m = projection_lead_m
-        self.checkpoint_ticks = max(1, int(math.floor(checkpoint_s / servo_dt_s + 1e-9)))
+        self.checkpoint_ticks = max(1, math.floor(checkpoint_s / servo_dt_s + 1e-9))
         #: ticks certified one by one (near a boundary) per plan at most; the segment ends there
         self.fine_ticks = 3 * self.checkpoint_ticks
         self.brake_reason = ""
@@ -449,12 +458,16 @@ class SafetyPipeline(_Base):
         cert = self.certifier
         t1 = time.perf_counter()
         tip = cert.tip(a)
-        if (loaded or cert.dips(tip)) and tip[2] > (self.cart.rim_z_m + self.cart.carry_zone_height_m - self.projection_lead_m):
+        if (loaded or cert.dips(tip)) and tip[2] > (
+            self.cart.rim_z_m + self.cart.carry_zone_height_m - self.projection_lead_m
+        ):
             proj = self.level_ik.project(a)
             self.times.level_ik = time.perf_counter() - t1
             if not proj.ok:
                 self.interventions["level_ik"] += 1
-                plan.verdicts.append(Verdict("level_ik", False, f"cannot level the spoon at this target: {proj.reason}"))
+                plan.verdicts.append(
+                    Verdict("level_ik", False, f"cannot level the spoon at this target: {proj.reason}")
+                )
                 return plan
             if proj.changed:
                 self.interventions["level_ik"] += 1
@@ -557,7 +570,7 @@ class SafetyPipeline(_Base):
         cert = self.certifier
         modes = [int(Mode.TRACK)] * len(rows)
         rows, dips = list(rows), list(dips)
-        n_brake = int(math.ceil(traj.duration_s / self.dt - 1e-9))
+        n_brake = math.ceil(traj.duration_s / self.dt - 1e-9)
         for k in range(1, n_brake):
             s = traj.state(k * self.dt)
             rows.append(s)

@@ -52,6 +52,10 @@ class Segment:
     dips: NDArray[np.bool_]
     t_obs: float = math.nan
 
+    def __post_init__(self) -> None:
+        for a in (self.q, self.dq, self.ddq, self.mode, self.dips):
+            a.setflags(write=False)  # a committed segment is immutable: it was checked once, as a whole
+
     @property
     def rows(self) -> int:
         return int(self.q.shape[0])
@@ -63,7 +67,7 @@ class Segment:
 
     def index(self, t: float) -> int:
         """The row of the servo tick at ``t`` [s] (clamped to the table)."""
-        i = int(round((t - self.t0) / self.dt))
+        i = round((t - self.t0) / self.dt)
         return min(max(i, 0), self.rows - 1)
 
     @staticmethod
@@ -123,12 +127,15 @@ class Sample:
 
 
 class SegmentFollower:
-    """Samples the committed segment at each servo tick's scheduled time and checks the setpoint.
+    """Samples the committed segment at each servo tick's scheduled time.
 
-    ``offer`` hands it a new certified segment (it becomes current at its ``t0``; one whose ``t0``
-    has already passed is refused: the robot keeps the old one and brakes at its end). The check:
-    finite; within the position, velocity and acceleration limits; and continuous with the last
-    command (no joint moves more than its velocity limit allows over the ticks since).
+    ``offer`` hands it a new segment (it becomes current at its ``t0``; one whose ``t0`` has already
+    passed is refused: the robot keeps the old one and brakes at its end). The last-line check runs
+    once per segment, on every row, when it is offered (a segment is immutable): finite; within the
+    position, velocity and acceleration limits; continuous row to row and with the committed segment
+    at the switch (no joint moves more than its velocity limit allows in a period). A segment that
+    fails is still switched to at its time, and from then every sample carries the reason (the
+    caller stops the robot: it never guesses a setpoint). The tick itself only indexes the table.
     """
 
     def __init__(self, limits: JointLimits, dt: float) -> None:
@@ -137,38 +144,30 @@ class SegmentFollower:
         self.current = Segment.rest(np.zeros(6), 0.0, dt)
         self.pending: Segment | None = None
         self.refused = 0
-        self._last_q: FloatArray | None = None
-        self._last_t = 0.0
+        self._check = ""
+        self._pending_check = ""
         self._vmax_tol = limits.velocity_max * (1 + LIMIT_REL_TOL)
         self._amax_tol = limits.acceleration_max * (1 + LIMIT_REL_TOL)
 
     def reset(self, seg: Segment) -> None:
         self.current, self.pending = seg, None
-        self._last_q = None
+        self._check = self.check(seg, None)
 
     def offer(self, seg: Segment, now: float) -> bool:
         """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past."""
         if seg.t0 < now - 0.5 * self.dt:
             self.refused += 1
             return False
+        c = self.current
         self.pending = seg
+        self._pending_check = self.check(seg, c.q[c.index(seg.t0 - self.dt)])
         return True
 
-    def sample(self, t: float) -> Sample:
-        """The setpoint for the servo tick scheduled at ``t`` [s]."""
-        switched = False
-        p = self.pending
-        if p is not None and t >= p.t0 - 0.5 * self.dt:
-            self.current, self.pending, switched = p, None, True
-        seg = self.current
-        i = seg.index(t)
-        q, dq, ddq = seg.q[i], seg.dq[i], seg.ddq[i]
-        check = self._check(q, dq, ddq, t)
-        self._last_q, self._last_t = q, t
-        return Sample(q, dq, ddq, int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, check)
-
-    def _check(self, q: FloatArray, dq: FloatArray, ddq: FloatArray, t: float) -> str:
-        if not math.isfinite(float(q.sum() + dq.sum() + ddq.sum())):
+    def check(self, seg: Segment, before: FloatArray | None) -> str:
+        """'' when every row of ``seg`` passes the last-line check (and its first row continues
+        ``before`` (6,) [rad], the committed setpoint one period earlier); else the reason."""
+        q, dq, ddq = seg.q, seg.dq, seg.ddq
+        if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(ddq).all()):
             return "setpoint is not finite"
         lim = self.limits
         if (q < lim.position_min - POSITION_TOL_RAD).any() or (q > lim.position_max + POSITION_TOL_RAD).any():
@@ -177,8 +176,18 @@ class SegmentFollower:
             return "setpoint velocity over its limit"
         if (np.abs(ddq) > self._amax_tol).any():
             return "setpoint acceleration over its limit"
-        if self._last_q is not None:
-            ticks = max(1.0, round((t - self._last_t) / self.dt))
-            if (np.abs(q - self._last_q) > self._vmax_tol * self.dt * ticks + 1e-9).any():
-                return "setpoint jumps from the last command (faster than the velocity limit)"
+        path = q if before is None else np.vstack([before, q])
+        if (np.abs(np.diff(path, axis=0)) > self._vmax_tol * self.dt + 1e-9).any():
+            return "setpoint jumps from the last command (faster than the velocity limit)"
         return ""
+
+    def sample(self, t: float) -> Sample:
+        """The setpoint for the servo tick scheduled at ``t`` [s] (views into the segment's rows)."""
+        switched = False
+        p = self.pending
+        if p is not None and t >= p.t0 - 0.5 * self.dt:
+            self.current, self.pending, switched = p, None, True
+            self._check = self._pending_check
+        seg = self.current
+        i = seg.index(t)
+        return Sample(seg.q[i], seg.dq[i], seg.ddq[i], int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, self._check)

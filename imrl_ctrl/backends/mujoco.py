@@ -7,7 +7,9 @@ period or at a divisor of the servo rate (a physics step of 2 or 4 ms with a 2 m
 
 from __future__ import annotations
 
+import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Self
@@ -58,7 +60,7 @@ class MujocoBackend:
     def command(self, sp: Setpoint) -> Setpoint:
         if self.stopped_reason is not None or self.protective_stop:
             return Setpoint.hold(sp.t, self.world.robot.q(self.world.data))
-        if not (np.all(np.isfinite(sp.q)) and np.all(np.isfinite(sp.dq))):
+        if not math.isfinite(float(sp.q.sum() + sp.dq.sum())):
             raise BackendError("refusing a non-finite setpoint")
         self.world.robot.set_servo(self.world.data, np.asarray(sp.q), np.asarray(sp.dq))
         self.commands += 1
@@ -190,3 +192,18 @@ class SimObserver:
             frames=frames,
             privileged=priv,
         )
+
+
+def snapshot_size(world: World) -> int:
+    """Floats in a packed snapshot: qpos, qvel, the particles' active flags."""
+    return int(world.model.nq + world.model.nv + world.particle_count)
+
+
+def snapshot_decoder(world: World) -> Callable[[float, NDArray[np.float64]], Snapshot]:
+    """Unpacks what the servo process publishes (time [s], qpos | qvel | active) into a Snapshot."""
+    nq, nv = int(world.model.nq), int(world.model.nv)
+
+    def decode(t: float, payload: NDArray[np.float64]) -> Snapshot:
+        return Snapshot(t, payload[:nq].copy(), payload[nq : nq + nv].copy(), payload[nq + nv :] > 0.5)
+
+    return decode

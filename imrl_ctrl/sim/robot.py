@@ -50,6 +50,13 @@ class IKError(RuntimeError):
     """No joint solution reaches the requested pose."""
 
 
+def _index(ix: NDArray[np.int64]) -> slice | NDArray[np.int64]:
+    """``ix`` as a slice when it is a contiguous ascending run (cheaper to index with), else itself."""
+    if ix.size and np.array_equal(ix, np.arange(ix[0], ix[0] + ix.size)):
+        return slice(int(ix[0]), int(ix[0]) + int(ix.size))
+    return ix
+
+
 class RobotModel:
     """Index bookkeeping of the 6 arm joints and 12 actuators (6 position, 6 velocity) in a model."""
 
@@ -59,6 +66,9 @@ class RobotModel:
         self.vadr = np.array([model.jnt_dofadr[model.joint(n).id] for n in JOINT_NAMES])
         self.pos_act = np.array([model.actuator(n.replace("_joint", "_pos")).id for n in JOINT_NAMES])
         self.vel_act = np.array([model.actuator(n.replace("_joint", "_vel")).id for n in JOINT_NAMES])
+        # the same indices as slices where they are contiguous (the servo tick reads and writes them)
+        self._q_ix, self._v_ix = _index(self.qadr), _index(self.vadr)
+        self._pa_ix, self._va_ix = _index(self.pos_act), _index(self.vel_act)
         self.spoon_body = model.body("spoon").id
         self.dish_body = model.body("spoon_dish").id
         self.tool0_site = model.site("tool0").id
@@ -66,16 +76,16 @@ class RobotModel:
 
     def q(self, data: mujoco.MjData) -> NDArray[np.float64]:
         """Joint positions, shape (6,), [rad]."""
-        return data.qpos[self.qadr].copy()
+        return data.qpos[self._q_ix].copy()
 
     def dq(self, data: mujoco.MjData) -> NDArray[np.float64]:
         """Joint velocities, shape (6,), [rad/s]."""
-        return data.qvel[self.vadr].copy()
+        return data.qvel[self._v_ix].copy()
 
     def set_servo(self, data: mujoco.MjData, q: NDArray[np.float64], dq: NDArray[np.float64]) -> None:
         """Command the joint servo: position setpoint q (6,) [rad], velocity feed-forward dq (6,) [rad/s]."""
-        data.ctrl[self.pos_act] = q
-        data.ctrl[self.vel_act] = dq
+        data.ctrl[self._pa_ix] = q
+        data.ctrl[self._va_ix] = dq
 
     def teleport(self, data: mujoco.MjData, q: NDArray[np.float64]) -> None:
         """Place the arm at q (6,) [rad] at rest, servo holding there (resets only)."""

@@ -17,10 +17,9 @@ import pytest
 from imrl_ctrl.cli import record as record_cli
 from imrl_ctrl.cli.run import main as run_main
 from imrl_ctrl.config import SimConfig, load_bowl, load_food
-from imrl_ctrl.executor import Policy
 from imrl_ctrl.sim.labels import fullness_of, scene_labels
 from imrl_ctrl.sim.scene import SceneSpec, World
-from imrl_ctrl.types import JointTarget, Observation
+from imrl_ctrl.types import JointTarget, Observation, Policy
 from policies.demos import DemoFile
 
 pytestmark = pytest.mark.sim

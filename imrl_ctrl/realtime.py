@@ -1,0 +1,349 @@
+"""The executor on the wall clock: the policy side here, the servo loop in its own process.
+
+    policy process (this one)                              servo process (forked)
+    ---------------------------------------------------    -------------------------------------
+    policy loop, 10 Hz:                                    servo loop, 500 Hz (gc off, own CPU,
+      snapshot -> mirror MjData -> render -> act()          SCHED_FIFO when granted):
+      -> validate, level IK, plan + certify a segment        newest segment -> sample -> last line
+         switching in ``switch_lead_s`` ahead  --segments--> -> backend.command -> read_state
+      <-------------------------------------- state, snapshots -- watchdogs (backend, deadlines,
+      heartbeat ------------------------------------------->     silent policy process)
+      world calls between scoops (pipe) <-----------------> MuJoCo world steps here (sim)
+
+The servo never waits on the policy side: segments, state and snapshots cross through seqlock
+channels in shared memory (``imrl_ctrl.shm``), the newest wins. The policy side plans from the
+state its committed segment has at the switch time (exact: a segment is a table); a segment that
+arrives after its switch time is refused by the servo, which keeps following the committed one
+into its certified stop. The policy side silent (hung, or dead) for ``stop_after_s`` stops the
+robot from the servo side.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.base import Backend
+from imrl_ctrl.clock import MonotonicClock
+from imrl_ctrl.config import ExecutorConfig
+from imrl_ctrl.executor import Lifecycle, SegmentResult, State, StepError, guarded
+from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.servo_process import SEGMENT_META, STATE_META, Channels, ServoSpec, servo_main
+from imrl_ctrl.shm import Channel
+from imrl_ctrl.telemetry import Telemetry
+from imrl_ctrl.types import JointTarget, ObservationSource, Policy
+from safety.pipeline import Pipeline, Plan
+from safety.segment import ROW_WIDTH, Segment
+
+FloatArray = NDArray[np.float64]
+
+#: segment rows the channel holds at most (horizon + the longest stop + the baseline's settling)
+MAX_SEGMENT_ROWS = 4096
+#: how long start() waits for the servo process to report ready [s]
+STARTUP_TIMEOUT_S = 20.0
+
+
+class RealtimeExecutor(Lifecycle):
+    """Same interface as ``Executor`` (start, run_until, new_segment, stop). ``world``: the
+    simulated world (its copy here is the mirror the policy side renders from; the servo process
+    steps the real one), or None for a real robot. ``decode_snapshot(t, payload)`` turns the servo's
+    snapshot into what ``observer.observe`` takes."""
+
+    def __init__(
+        self,
+        backend: Backend,
+        world: Any,
+        policy: Policy,
+        observer: ObservationSource,
+        pipeline: Pipeline,
+        config: ExecutorConfig,
+        telemetry: Telemetry,
+        decode_snapshot: Callable[[float, FloatArray], Any],
+        *,
+        snapshot_size: int,
+        max_duration_s: float = 600.0,
+    ) -> None:
+        super().__init__(policy, observer, pipeline, telemetry)
+        self.backend, self.world, self.cfg = backend, world, config
+        self.servo_period_s = 1.0 / config.servo_hz
+        self.policy_period_s = 1.0 / config.policy_hz
+        self.decode_snapshot = decode_snapshot
+        self.clock = MonotonicClock(offset=float(world.time) if world is not None else 0.0)
+        self.ch = Channels(
+            segments=Channel(SEGMENT_META, MAX_SEGMENT_ROWS * ROW_WIDTH),
+            state=Channel(STATE_META, 12),
+            snapshot=Channel(1, max(snapshot_size, 1)),
+            heartbeat=Channel(1, 0),
+        )
+        self._snapshot_size = snapshot_size
+        self._max_ticks = int(max_duration_s * config.servo_hz)
+        self._proc: Any = None
+        self._conn: Any = None
+        self.loop: RateLoop | None = None
+        self.servo_report: dict[str, Any] = {}
+        self.servo_stats: dict[str, Any] = {}
+        self.render_s: list[float] = []
+        self.plan_s: list[float] = []
+        self.level_ik_s: list[float] = []
+        self.segments_sent: dict[int, tuple[float, float, float]] = {}  # id -> (t_obs, t_sent, switch_t)
+        self._sent: Segment | None = None
+        self._snap: Any = None
+        self._servo_fault: str | None = None
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    # --- the servo process -------------------------------------------------------------------
+    def _send(self, *msg: Any) -> None:
+        if self._conn is not None and self._proc is not None and self._proc.is_alive():
+            with contextlib.suppress(BrokenPipeError, OSError):
+                self._conn.send(msg)
+
+    def _stop_robot(self, reason: str) -> None:
+        self._send("stop", reason)
+
+    def _poll(self) -> str | None:
+        """Messages from the servo process; the fault reason when it faulted or died."""
+        conn = self._conn
+        try:
+            while conn.poll():
+                kind, *rest = conn.recv()
+                if kind == "fault" and self._servo_fault is None:
+                    self._servo_fault = "servo: " + rest[0]
+                elif kind == "telemetry":
+                    self._take_telemetry(*rest)
+        except (EOFError, OSError):
+            pass
+        if self._servo_fault is not None:
+            return self._servo_fault
+        if not self._proc.is_alive():
+            self._servo_fault = f"the servo process died (exit code {self._proc.exitcode})"
+            return self._servo_fault
+        return None
+
+    def call(self, name: str, *args: Any) -> Any:
+        """Call the simulated world in the servo process (between scoops); keeps the heartbeat."""
+        if self._proc is None or not self._proc.is_alive():
+            raise RuntimeError(f"cannot call {name}: the servo process is not running")
+        self._conn.send(("call", name, args))
+        while True:
+            self._beat()
+            if self._conn.poll(0.05):
+                kind, *rest = self._conn.recv()
+                if kind == "result":
+                    return rest[0]
+                if kind == "error":
+                    raise RuntimeError(f"world call {name} failed in the servo process: {rest[0]}")
+                if kind == "fault" and self._servo_fault is None:
+                    self._servo_fault = "servo: " + rest[0]
+            elif not self._proc.is_alive():
+                raise RuntimeError(f"cannot call {name}: the servo process died (exit code {self._proc.exitcode})")
+
+    def _beat(self) -> None:
+        self.ch.heartbeat.write((self.clock.now(),))
+
+    def start(self) -> None:
+        if self.state is not State.IDLE:
+            raise RuntimeError(f"executor can only start from IDLE, it is {self.state.value}")
+        st = self.backend.read_state()
+        now = self.clock.now()
+        verdict = self.pipeline.reset(np.asarray(st.q), now)
+        self.state = State.RUNNING
+        if not verdict.ok:
+            self._intervention(now, verdict)
+            self.fault = verdict.reason
+            self.state = State.FAULTED
+            self.telemetry.event(now, "fault", reason=verdict.reason)
+            return
+        cpu = self.cfg.servo_cpu
+        n_cpu = os.cpu_count() or 1
+        spec = ServoSpec(
+            backend=self.backend,
+            world=self.world,
+            limits=self.pipeline.limits,
+            dt=self.servo_period_s,
+            epoch=self.clock._t0,
+            offset=self.clock._offset,
+            q0=np.asarray(st.q, dtype=np.float64),
+            stop_after_s=self.pipeline.watchdog.stop_after_s,
+            late_fault_count=self.pipeline.watchdog.late_tick_fault_count,
+            max_ticks=self._max_ticks,
+            snapshot_every=max(1, round(self.cfg.servo_hz / self.cfg.snapshot_hz)),
+            cpu=None if cpu is None else cpu % n_cpu,
+            fifo_priority=self.cfg.servo_fifo_priority,
+            parent_pid=os.getpid(),
+        )
+        self._beat()
+        ctx = mp.get_context("fork")  # the servo inherits the built world and backend, nothing is pickled
+        parent, child = ctx.Pipe()
+        self._conn = parent
+        self._proc = ctx.Process(target=servo_main, args=(spec, self.ch, child), name="imrl-servo", daemon=True)
+        self._proc.start()
+        child.close()
+        if not parent.poll(STARTUP_TIMEOUT_S):
+            self._proc.kill()
+            raise RuntimeError(f"the servo process did not start within {STARTUP_TIMEOUT_S} s")
+        _kind, report = parent.recv()
+        self.servo_report = report
+        if spec.cpu is not None and n_cpu > 1 and hasattr(os, "sched_setaffinity"):
+            try:  # the policy side keeps off the servo's CPU
+                os.sched_setaffinity(0, set(range(n_cpu)) - {spec.cpu})
+                self.servo_report["policy_affinity"] = sorted(set(range(n_cpu)) - {spec.cpu})
+            except OSError as err:
+                self.servo_report["policy_affinity_error"] = err.strerror
+        self.loop = RateLoop(self.clock, self.policy_period_s, t0=self.clock.now())
+        self.telemetry.event(now, "state", state=self.state.value)
+        self.telemetry.event(now, "servo_process", **self.servo_report)
+
+    def new_segment(self, seed: int | None = None) -> None:
+        self._beat()
+        super().new_segment(seed)
+        self._send("new_segment")
+        self.pipeline.watchdog.reset(self.clock.now())  # the new scoop's policy gets the full grace time
+        self._beat()
+
+    def stop(self) -> None:
+        """Normal end (a FAULTED executor stays FAULTED): the robot stopped, the servo process
+        finished, its telemetry collected."""
+        if self.state is State.RUNNING:
+            self.state = State.STOPPING
+        self._send("stop", "executor stopped")
+        self._finish()
+        if self.state is State.STOPPING:
+            self.state = State.STOPPED
+            self.telemetry.event(self.clock.now(), "state", state=self.state.value)
+
+    def _finish(self) -> None:
+        proc = self._proc
+        if proc is None:
+            return
+        self._send("finish")
+        deadline = time.monotonic() + 10.0
+        while proc.is_alive() and time.monotonic() < deadline and not self.servo_stats:
+            try:
+                if self._conn.poll(0.1):
+                    kind, *rest = self._conn.recv()
+                    if kind == "telemetry":
+                        self._take_telemetry(*rest)
+            except (EOFError, OSError):
+                break
+        proc.join(timeout=5.0)
+        if proc.is_alive():
+            proc.kill()
+        self._proc = None
+        for c in (self.ch.segments, self.ch.state, self.ch.snapshot, self.ch.heartbeat):
+            c.close(unlink=True)
+
+    def _take_telemetry(self, scalars: FloatArray, vectors: FloatArray, stats: dict[str, Any]) -> None:
+        self.telemetry.extend(scalars, vectors)
+        self.servo_stats = stats
+
+    # --- the policy loop ---------------------------------------------------------------------
+    def _resolve_sent(self) -> None:
+        """Tell the planner whether the servo took the segment sent last (it has, by the switch time)."""
+        sent = self._sent
+        if sent is None:
+            return
+        msg = self.ch.state.read(new_only=False)
+        if msg is None:
+            return
+        meta = msg[0]
+        if int(meta[3]) == sent.id:
+            self.pipeline.committed_to(sent, bool(meta[4]))
+            self._sent = None
+        elif float(meta[0]) > sent.t0 + self.servo_period_s:  # due, and never offered: the servo missed it
+            self.pipeline.committed_to(sent, False)
+            self._sent = None
+
+    def _switch_time(self, now: float) -> float:
+        """The first servo tick at least ``switch_lead_s`` from now, on the servo's tick grid."""
+        msg = self.ch.state.read(new_only=False)
+        t_tick = float(msg[0][0]) if msg is not None else now
+        dt = self.servo_period_s
+        return t_tick + math.ceil((now + self.cfg.switch_lead_s - t_tick) / dt - 1e-9) * dt
+
+    def _policy_step(self, now: float) -> None:
+        snap = self.ch.snapshot.read()
+        if snap is not None:
+            self._snap = self.decode_snapshot(float(snap[0][0]), snap[1])
+        if self._snap is None:
+            return
+        t0 = time.perf_counter()
+        obs = guarded("observation", lambda: self.observer.observe(self._snap))
+        t1 = time.perf_counter()
+        target = guarded("policy", lambda: self.policy.act(obs))  # type: ignore[arg-type]
+        t2 = time.perf_counter()
+        self.render_s.append(t1 - t0)
+        self.inference_s.append(t2 - t1)
+        self.policy_steps += 1
+        if target is None:
+            return
+        if not isinstance(target, JointTarget):
+            raise StepError(f"policy returned {type(target).__name__}, not a JointTarget or None")
+        self._last_target = target
+        self._resolve_sent()
+        t_plan = self.clock.now()
+        switch = self._switch_time(t_plan)
+        plan: Plan = guarded("planning", lambda: self.pipeline.plan(target.q, target.t_obs, t_plan, switch))  # type: ignore[assignment]
+        t3 = time.perf_counter()
+        tm = self.pipeline.times
+        self.plan_s.append(t3 - t2)
+        self.level_ik_s.append(tm.level_ik)
+        tm.clear()
+        self._record_plan(t_plan, plan)
+        seg = plan.segment
+        if seg is not None:
+            self.ch.segments.write((seg.id, seg.t0, seg.rows, target.t_obs), seg.to_array())
+            self.segments_sent[seg.id] = (target.t_obs, self.clock.now(), seg.t0)
+            self._sent = seg
+
+    def run_until(self, done: Callable[[JointTarget | None], bool], timeout_s: float) -> SegmentResult:
+        """Run the policy loop until ``done(last_target)``, ``timeout_s`` passes, or a fault."""
+        if self.state is not State.RUNNING or self.loop is None:
+            raise RuntimeError(f"executor is {self.state.value}, not RUNNING: call start() first")
+        t_end = self.clock.now() + timeout_s
+        while True:
+            tick = self.loop.wait()
+            now = tick.actual
+            self._beat()
+            reason = self._poll()
+            if reason is None:
+                reason = self._silence(now)
+            if reason is None:
+                try:
+                    self._policy_step(now)
+                except StepError as err:
+                    reason = str(err)
+            if reason is not None:
+                self._fault(reason)
+                return SegmentResult("fault", now, self._last_target)
+            if done(self._last_target):
+                return SegmentResult("done", now, self._last_target)
+            if now >= t_end:
+                return SegmentResult("timeout", now, self._last_target)
+
+    def _silence(self, now: float) -> str | None:
+        """The policy silence watchdog: holding is the committed segment's own stop; stop faults."""
+        stop, v = self.pipeline.silence(now)
+        if v is not None:
+            self._intervention(now, v)
+        return v.reason if stop and v is not None else None
+
+    # --- what the run measured ---------------------------------------------------------------
+    def reaction_s(self) -> FloatArray:
+        """Per committed segment: from its observation's time to the first servo setpoint of it [s]."""
+        seg = self.telemetry.column("segment")
+        t = self.telemetry.column("t_scheduled")
+        if seg.size == 0:
+            return np.zeros(0)
+        first = np.flatnonzero(np.diff(np.concatenate([[-1.0], seg])) != 0)
+        out = [t[i] - self.segments_sent[int(seg[i])][0] for i in first if int(seg[i]) in self.segments_sent]
+        return np.array(out)

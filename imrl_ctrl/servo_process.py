@@ -1,0 +1,270 @@
+"""The servo loop in its own process (realtime runs): nothing slow shares its interpreter.
+
+It owns the backend (in simulation the MuJoCo world steps here), and every servo period it:
+reads the newest committed segment from shared memory (if any), samples it at the tick's
+scheduled time, runs the last-line check (finite, limits, continuity), commands the backend,
+reads the robot's state, runs the watchdogs (backend fault or protective stop, missed deadlines,
+a silent or dead policy process) and publishes the state (every tick) and a snapshot of the whole
+simulation state (every ``snapshot_every`` ticks, for the policy side's mirrored rendering).
+A fault stops the robot and is reported; the loop goes on holding until told to finish, then
+sends its telemetry back. gc is frozen and disabled in the loop; CPU affinity and SCHED_FIFO are
+asked for and reported, never required.
+
+What crosses: segments in (``Channel``), robot state and snapshots out (``Channel``), a heartbeat
+time in (one shared float), and rare commands and their replies over a pipe (stop, finish, and
+calls into the simulated world between scoops: scoring reads, taking eaten food out).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.base import Backend, BackendError
+from imrl_ctrl.clock import Clock, MonotonicClock, RealtimeSimClock
+from imrl_ctrl.rate import RateLoop
+from imrl_ctrl.shm import Channel
+from imrl_ctrl.telemetry import SCALARS, VECTORS
+from imrl_ctrl.types import Setpoint
+from safety.limits import JointLimits
+from safety.segment import ROW_WIDTH, Segment, SegmentFollower
+
+FloatArray = NDArray[np.float64]
+
+#: state channel meta: t, k, active segment, last offered segment, offer accepted, faulted, physics s, ticks
+STATE_META = 8
+SEGMENT_META = 4  # id, t0, rows, t_obs
+#: world calls the policy side may make (between scoops)
+WORLD_CALLS = frozenset(
+    {"particle_positions", "particle_velocities", "dish_pose", "remove_particles", "contact_reset", "contact_stats"}
+)
+
+
+@dataclass
+class ServoSpec:
+    """What the servo process needs (it is forked, so these are inherited, not pickled)."""
+
+    backend: Backend
+    world: Any  # imrl_ctrl.sim.scene.World in simulation, else None (a real robot)
+    limits: JointLimits
+    dt: float
+    epoch: float  # time.monotonic() at the executor clock's zero
+    offset: float  # the executor clock's reading at epoch [s]
+    q0: FloatArray
+    stop_after_s: float  # the policy side silent this long: stop and fault
+    late_fault_count: int
+    max_ticks: int
+    snapshot_every: int
+    cpu: int | None
+    fifo_priority: int
+    parent_pid: int = field(default_factory=os.getppid)
+
+
+@dataclass
+class Channels:
+    segments: Channel  # policy side -> servo: packed Segment rows
+    state: Channel  # servo -> policy side: robot state every tick
+    snapshot: Channel  # servo -> policy side: qpos, qvel, active particles
+    heartbeat: Channel  # policy side -> servo: its clock time, each loop
+
+
+def realtime_setup(cpu: int | None, fifo_priority: int) -> dict[str, Any]:
+    """Freeze and disable gc; ask for CPU affinity and SCHED_FIFO. Says what was granted."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    report: dict[str, Any] = {"gc": "frozen and disabled", "affinity": None, "sched_fifo": False}
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, {cpu})
+            report["affinity"] = [cpu]
+        except OSError as err:
+            report["affinity_error"] = err.strerror
+    if fifo_priority > 0 and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
+            report["sched_fifo"] = True
+            report["fifo_priority"] = fifo_priority
+        except OSError as err:
+            report["sched_fifo_error"] = err.strerror
+    return report
+
+
+class _Servo:
+    def __init__(self, spec: ServoSpec, ch: Channels, conn: Connection) -> None:
+        self.spec, self.ch, self.conn = spec, ch, conn
+        w = spec.world
+        self.clock: Clock = (
+            RealtimeSimClock(w, epoch=spec.epoch)
+            if w is not None
+            else MonotonicClock(epoch=spec.epoch, offset=spec.offset)
+        )
+        self.follower = SegmentFollower(spec.limits, spec.dt)
+        self.fault = ""
+        self.stopped = False
+        self.loaded = False
+        self.last_offer = (0.0, 0.0)
+        self.scalars = np.zeros((spec.max_ticks, len(SCALARS)))
+        self.vectors = np.zeros((spec.max_ticks, len(VECTORS), 6))
+        self.n = 0
+        self.dropped = 0
+        self.counters = {"backend_faults": 0, "protective_stops": 0, "late_tick_faults": 0, "policy_silent": 0}
+
+    def _stop(self, reason: str) -> None:
+        if not self.fault:
+            self.fault = reason
+            self.conn.send(("fault", reason))
+        self.spec.backend.stop(reason)
+
+    def _call(self, name: str, args: tuple[Any, ...]) -> Any:
+        w = self.spec.world
+        if w is None or name not in WORLD_CALLS:
+            raise ValueError(f"no world call {name!r} on this backend")
+        if name == "contact_reset":
+            return w.contact_log.reset()
+        if name == "contact_stats":
+            return float(w.contact_log.max_spoon_bowl_force_n), bool(w.contact_log.arm_contact)
+        return getattr(w, name)(*args)
+
+    def _commands(self) -> bool:
+        """Handle what the policy side sent; False once told to finish."""
+        while self.conn.poll():
+            msg = self.conn.recv()
+            kind = msg[0]
+            if kind == "finish":
+                return False
+            if kind == "stop":
+                self.stopped = True
+                self.spec.backend.stop(msg[1])
+            elif kind == "new_segment":
+                self.loaded = False
+            elif kind == "call":
+                try:
+                    self.conn.send(("result", self._call(msg[1], msg[2])))
+                except Exception as err:  # a bad call is the caller's error, never the servo's
+                    self.conn.send(("error", f"{type(err).__name__}: {err}"))
+        return True
+
+    def run(self) -> None:
+        spec, ch = self.spec, self.ch
+        dt = spec.dt
+        t0 = self.clock.now()
+        self.follower.reset(Segment.rest(spec.q0, t0, dt))
+        loop = RateLoop(self.clock, dt, t0=t0)
+        backend = spec.backend
+        w = spec.world
+        late_n = spec.late_fault_count
+        last_hb = t0
+        physics0 = 0.0
+        while True:
+            tw = time.perf_counter()
+            tick = loop.wait()
+            c0 = time.perf_counter()
+            now = tick.scheduled
+            msg = ch.segments.read()
+            if msg is not None:
+                meta, rows = msg
+                seg = Segment.from_array(int(meta[0]), float(meta[1]), dt, rows.reshape(-1, ROW_WIDTH), float(meta[3]))
+                ok = self.follower.offer(seg, now)
+                self.last_offer = (float(seg.id), 1.0 if ok else 0.0)
+            smp = self.follower.sample(now)
+            if smp.check and not self.fault:
+                self._stop(f"last-line check: {smp.check}")
+            self.loaded = self.loaded or smp.dips
+            st = None
+            b0 = time.perf_counter()
+            try:
+                if not (self.fault or self.stopped):
+                    backend.command(Setpoint(now, smp.q, smp.dq, smp.ddq))
+                st = backend.read_state()
+            except BackendError as err:
+                self.counters["backend_faults"] += 1
+                self._stop(f"backend error: {err}")
+            if st is not None and not self.fault:
+                if st.fault is not None and not self.stopped:
+                    self.counters["backend_faults"] += 1
+                    self._stop(f"backend error: {st.fault}")
+                elif st.protective_stop:
+                    self.counters["protective_stops"] += 1
+                    self._stop("protective stop")
+            b1 = time.perf_counter()
+            physics = getattr(self.clock, "last_physics_s", 0.0)
+            if loop.consecutive_late >= late_n and not self.fault:
+                self.counters["late_tick_faults"] += 1
+                self._stop(self._late_reason(loop.consecutive_late, physics))
+            hb = ch.heartbeat.read(new_only=False)
+            if hb is not None:
+                last_hb = float(hb[0][0])
+            if tick.actual - last_hb > spec.stop_after_s and not self.fault:
+                self.counters["policy_silent"] += 1
+                quiet = tick.actual - last_hb
+                self._stop(f"the policy process has been silent for {quiet:.2f} s (stop after {spec.stop_after_s} s)")
+            if os.getppid() != spec.parent_pid:  # the policy process died: stop and go
+                backend.stop("the policy process died")
+                return
+            q = np.asarray(st.q) if st is not None else smp.q
+            dq = np.asarray(st.dq) if st is not None else np.zeros(6)
+            physics0 += physics
+            ch.state.write(
+                (now, tick.k, smp.segment_id, *self.last_offer, 1.0 if self.fault else 0.0, physics0, loop.ticks),
+                np.concatenate([q, dq]),
+            )
+            if w is not None and tick.k % spec.snapshot_every == 0:
+                d = w.data
+                ch.snapshot.write((float(d.time),), np.concatenate([d.qpos, d.qvel, w.active.astype(np.float64)]))
+            if not self._commands():
+                break
+            c1 = time.perf_counter()
+            if self.n < spec.max_ticks:
+                self.scalars[self.n] = (
+                    tick.scheduled, tick.actual, tick.lateness, 0.0, c1 - c0 - (b1 - b0), b1 - b0, c0 - tw,
+                    0.0, 0.0, 0.0, 0.0, 0.0, smp.mode, float(self.loaded), physics, smp.segment_id,
+                )  # fmt: skip
+                v = self.vectors[self.n]
+                v[0], v[1], v[2], v[3], v[4], v[5] = smp.q, smp.q, smp.dq, smp.ddq, q, dq
+                self.n += 1
+            else:
+                self.dropped += 1
+        self.conn.send(
+            (
+                "telemetry",
+                self.scalars[: self.n].copy(),
+                self.vectors[: self.n].copy(),
+                {"missed": loop.missed, "late_ticks": loop.late_ticks, "ticks": loop.ticks, "dropped": self.dropped,
+                 "refused_segments": self.follower.refused, "physics_s": physics0, "wall_s": self.clock.now() - t0,
+                 "sim_s": float(w.time) if w is not None else math.nan, **self.counters},
+            )
+        )  # fmt: skip
+
+    def _late_reason(self, n: int, physics_s: float) -> str:
+        dt_ms = self.spec.dt * 1e3
+        if physics_s > 0.8 * self.spec.dt:
+            return (
+                f"{n} late servo ticks in a row: the physics cannot keep up with the wall clock "
+                f"(its last step took {physics_s * 1e3:.2f} ms for a {dt_ms:.1f} ms period), not the control"
+            )
+        return f"{n} late servo ticks in a row (a deadline missed by over half a {dt_ms:.1f} ms period)"
+
+
+def servo_main(spec: ServoSpec, ch: Channels, conn: Connection) -> None:
+    """Entry point of the servo process (forked)."""
+    report = realtime_setup(spec.cpu, spec.fifo_priority)
+    servo = _Servo(spec, ch, conn)
+    conn.send(("ready", report))
+    try:
+        servo.run()
+    except BaseException as err:  # whatever kills the loop stops the robot first, then is reported
+        spec.backend.stop(f"servo process failed: {err}")
+        conn.send(("fault", f"servo process raised {type(err).__name__}: {err}"))
+        raise
+    finally:
+        spec.backend.stop("servo process finished")
+        conn.close()

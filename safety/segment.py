@@ -190,4 +190,6 @@ class SegmentFollower:
             self._check = self._pending_check
         seg = self.current
         i = seg.index(t)
-        return Sample(seg.q[i], seg.dq[i], seg.ddq[i], int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, self._check)
+        return Sample(
+            seg.q[i], seg.dq[i], seg.ddq[i], int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, self._check
+        )

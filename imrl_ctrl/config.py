@@ -128,6 +128,7 @@ class FoodConfig(_Strict):
     restitution_damping: float = Field(default=1.0, gt=0, description="MuJoCo solref damping ratio")
     joint_damping: float = Field(default=0.0, ge=0, description="viscous damping per slide joint [N s/m]")
     solids: SolidPhase | None = None
+    empty: bool = Field(default=False, description="no particles: the arm and the bowl alone (configs/foods/none.yaml)")
 
     @field_validator("color_rgba")
     @classmethod

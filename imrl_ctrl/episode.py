@@ -103,12 +103,14 @@ def run_scoops(
     on_scoop: Callable[[ScoopResult, float], None] | None = None,
     on_pipeline: Callable[[Any], None] | None = None,
     max_wall_s: float | None = None,
+    on_executor: Callable[[Any], None] | None = None,
 ) -> RunResult:
     """Run ``cfg.scoops`` sequential scoops and score each. ``frames`` renders a contact sheet
     (skipped in realtime mode, where rendering in the servo thread would make ticks late).
     ``masks``: the observer also renders ground-truth food masks into the privileged observation
     (for recorders; needs a policy with ``needs_frames``). ``max_wall_s``: no new scoop starts once the
-    scoops have run this long (wall time), for fixed-duration profiling."""
+    scoops have run this long (wall time), and the one running then ends there (fixed-duration
+    profiling). ``on_executor`` gets the executor before it starts (for profilers)."""
     wall0 = time.perf_counter()
     world = World(SceneSpec(bowl, food, cfg.fill_fraction, cfg.seed, cfg.sim))
     home = home_q(world, robot)
@@ -147,6 +149,8 @@ def run_scoops(
     else:
         ex = Executor(backend, policy, observer, pipeline, SimClock(world), ex_cfg, telemetry)
         io = world
+    if on_executor is not None:
+        on_executor(ex)
     results: list[ScoopResult] = []
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
     render = frames and not cfg.realtime
@@ -173,7 +177,10 @@ def run_scoops(
                         sheet.append((f"scoop {i + 1} {target.phase}", observer.render(observer.capture())))
                     return bool(target.done)
 
-                seg = ex.run_until(done, cfg.scoop_timeout_s)
+                timeout = cfg.scoop_timeout_s
+                if max_wall_s is not None:
+                    timeout = min(timeout, max(0.0, max_wall_s - (time.perf_counter() - loop0)))
+                seg = ex.run_until(done, timeout)
                 completed = seg.reason == "done"
                 if seg.reason != "fault":
                     hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)

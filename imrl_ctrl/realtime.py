@@ -47,6 +47,8 @@ FloatArray = NDArray[np.float64]
 
 #: segment rows the channel holds at most (horizon + the longest stop + the baseline's settling)
 MAX_SEGMENT_ROWS = 4096
+#: how long the planner waits for the servo to take or refuse the segment sent last [s]
+SEEN_TIMEOUT_S = 0.02
 #: how long start() waits for the servo process to report ready [s]
 STARTUP_TIMEOUT_S = 20.0
 
@@ -84,6 +86,7 @@ class RealtimeExecutor(Lifecycle):
             heartbeat=Channel(1, 0),
         )
         self._snapshot_size = snapshot_size
+        self._channels_open = True
         self._max_ticks = int(max_duration_s * config.servo_hz)
         self._proc: Any = None
         self._conn: Any = None
@@ -93,10 +96,13 @@ class RealtimeExecutor(Lifecycle):
         self.render_s: list[float] = []
         self.plan_s: list[float] = []
         self.level_ik_s: list[float] = []
+        #: per plan: (time [s], plan wall time [s], certification [s], outcome) for timelines
+        self.plan_log: list[tuple[float, float, float, str]] = []
         self.segments_sent: dict[int, tuple[float, float, float]] = {}  # id -> (t_obs, t_sent, switch_t)
         self._sent: Segment | None = None
         self._snap: Any = None
         self._servo_fault: str | None = None
+        self.warm_up_s = 0.0
 
     def now(self) -> float:
         return self.clock.now()
@@ -181,6 +187,11 @@ class RealtimeExecutor(Lifecycle):
             fifo_priority=self.cfg.servo_fifo_priority,
             parent_pid=os.getpid(),
         )
+        try:
+            self._warm_up()
+        except Exception as err:  # the policy cannot act at all here: fault before the servo starts
+            self._fault(f"policy raised {type(err).__name__} in its warm-up: {err}")
+            return
         self._beat()
         ctx = mp.get_context("fork")  # the servo inherits the built world and backend, nothing is pickled
         parent, child = ctx.Pipe()
@@ -203,6 +214,20 @@ class RealtimeExecutor(Lifecycle):
         self.telemetry.event(now, "state", state=self.state.value)
         self.telemetry.event(now, "servo_process", **self.servo_report)
 
+    def _warm_up(self) -> None:
+        """One observation and act() before the clock starts: the first render creates the renderer
+        and the first inference initializes the model, which can take a second (then a stale target
+        and a silence hold). The policy is reset before each scoop (``new_segment``)."""
+        if self.world is None:
+            return
+        d = self.world.data
+        active = self.world.active.astype(np.float64)
+        snap = self.decode_snapshot(float(d.time), np.concatenate([d.qpos, d.qvel, active]))
+        t0 = time.perf_counter()
+        self.policy.act(self.observer.observe(snap))
+        self.observer.reset()
+        self.warm_up_s = time.perf_counter() - t0
+
     def new_segment(self, seed: int | None = None) -> None:
         self._beat()
         super().new_segment(seed)
@@ -224,6 +249,7 @@ class RealtimeExecutor(Lifecycle):
     def _finish(self) -> None:
         proc = self._proc
         if proc is None:
+            self._close_channels()
             return
         self._send("finish")
         deadline = time.monotonic() + 10.0
@@ -239,8 +265,13 @@ class RealtimeExecutor(Lifecycle):
         if proc.is_alive():
             proc.kill()
         self._proc = None
-        for c in (self.ch.segments, self.ch.state, self.ch.snapshot, self.ch.heartbeat):
-            c.close(unlink=True)
+        self._close_channels()
+
+    def _close_channels(self) -> None:
+        if self._channels_open:
+            self._channels_open = False
+            for c in (self.ch.segments, self.ch.state, self.ch.snapshot, self.ch.heartbeat):
+                c.close(unlink=True)
 
     def _take_telemetry(self, scalars: FloatArray, vectors: FloatArray, stats: dict[str, Any]) -> None:
         self.telemetry.extend(scalars, vectors)
@@ -248,20 +279,22 @@ class RealtimeExecutor(Lifecycle):
 
     # --- the policy loop ---------------------------------------------------------------------
     def _resolve_sent(self) -> None:
-        """Tell the planner whether the servo took the segment sent last (it has, by the switch time)."""
+        """Before planning the next segment: wait (a servo tick or two) until the servo has taken or
+        refused the one sent last, and tell the planner, so that it plans from what the servo follows."""
         sent = self._sent
         if sent is None:
             return
-        msg = self.ch.state.read(new_only=False)
-        if msg is None:
-            return
-        meta = msg[0]
-        if int(meta[3]) == sent.id:
-            self.pipeline.committed_to(sent, bool(meta[4]))
-            self._sent = None
-        elif float(meta[0]) > sent.t0 + self.servo_period_s:  # due, and never offered: the servo missed it
-            self.pipeline.committed_to(sent, False)
-            self._sent = None
+        deadline = time.perf_counter() + SEEN_TIMEOUT_S
+        while True:
+            msg = self.ch.state.read(new_only=False)
+            if msg is not None and int(msg[0][3]) == sent.id:
+                self.pipeline.committed_to(sent, bool(msg[0][4]))
+                break
+            if time.perf_counter() > deadline:  # never seen: the servo is stalled (its watchdogs will say)
+                self.pipeline.committed_to(sent, False)
+                break
+            time.sleep(0.0002)
+        self._sent = None
 
     def _switch_time(self, now: float) -> float:
         """The first servo tick at least ``switch_lead_s`` from now, on the servo's tick grid."""
@@ -296,12 +329,15 @@ class RealtimeExecutor(Lifecycle):
         t3 = time.perf_counter()
         tm = self.pipeline.times
         self.plan_s.append(t3 - t2)
-        self.level_ik_s.append(tm.level_ik)
+        if tm.level_ik > 0.0:
+            self.level_ik_s.append(tm.level_ik)
+        outcome = plan.verdict.outcome.value if plan.verdict.outcome is not None else ""
+        self.plan_log.append((t_plan, t3 - t2, tm.timing + tm.certify, outcome))
         tm.clear()
         self._record_plan(t_plan, plan)
         seg = plan.segment
         if seg is not None:
-            self.ch.segments.write((seg.id, seg.t0, seg.rows, target.t_obs), seg.to_array())
+            self.ch.segments.write((seg.id, seg.t0, seg.rows, target.t_obs, seg.base_id), seg.to_array())
             self.segments_sent[seg.id] = (target.t_obs, self.clock.now(), seg.t0)
             self._sent = seg
 

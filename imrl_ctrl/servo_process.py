@@ -39,9 +39,10 @@ from safety.segment import ROW_WIDTH, Segment, SegmentFollower
 
 FloatArray = NDArray[np.float64]
 
-#: state channel meta: t, k, active segment, last offered segment, offer accepted, faulted, physics s, ticks
-STATE_META = 8
-SEGMENT_META = 4  # id, t0, rows, t_obs
+#: state channel meta: t, k, active segment, last offered segment, offer accepted, faulted, physics s,
+#: ticks, the latest accepted segment (pending or active: what the next one must be planned from)
+STATE_META = 9
+SEGMENT_META = 5  # id, t0, rows, t_obs, base id
 #: world calls the policy side may make (between scoops)
 WORLD_CALLS = frozenset(
     {"particle_positions", "particle_velocities", "dish_pose", "remove_particles", "contact_reset", "contact_stats"}
@@ -172,7 +173,8 @@ class _Servo:
             msg = ch.segments.read()
             if msg is not None:
                 meta, rows = msg
-                seg = Segment.from_array(int(meta[0]), float(meta[1]), dt, rows.reshape(-1, ROW_WIDTH), float(meta[3]))
+                rows = rows.reshape(-1, ROW_WIDTH)
+                seg = Segment.from_array(int(meta[0]), float(meta[1]), dt, rows, float(meta[3]), int(meta[4]))
                 ok = self.follower.offer(seg, now)
                 self.last_offer = (float(seg.id), 1.0 if ok else 0.0)
             smp = self.follower.sample(now)
@@ -214,7 +216,10 @@ class _Servo:
             dq = np.asarray(st.dq) if st is not None else np.zeros(6)
             physics0 += physics
             ch.state.write(
-                (now, tick.k, smp.segment_id, *self.last_offer, 1.0 if self.fault else 0.0, physics0, loop.ticks),
+                (
+                    now, tick.k, smp.segment_id, *self.last_offer, 1.0 if self.fault else 0.0, physics0, loop.ticks,
+                    self.follower.latest_id,
+                ),  # fmt: skip
                 np.concatenate([q, dq]),
             )
             if w is not None and tick.k % spec.snapshot_every == 0:

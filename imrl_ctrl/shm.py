@@ -63,6 +63,7 @@ class Channel:
         return None
 
     def close(self, unlink: bool = False) -> None:
+        self._buf = np.zeros(0)  # drop the view first: shared memory with exported pointers cannot close
         self._shm.close()
         if unlink:
             self._shm.unlink()

@@ -320,7 +320,9 @@ class _Base:
         self._silence_reported = False
 
 
-def _segment(seg_id: int, t0: float, dt: float, rows: list[State], modes: list[int], dips: list[bool], t_obs: float):
+def _segment(
+    seg_id: int, t0: float, dt: float, rows: list[State], modes: list[int], dips: list[bool], t_obs: float, base: int
+) -> Segment:
     return Segment(
         seg_id,
         t0,
@@ -331,6 +333,7 @@ def _segment(seg_id: int, t0: float, dt: float, rows: list[State], modes: list[i
         np.array(modes, dtype=np.int8),
         np.array(dips, dtype=bool),
         t_obs,
+        base,
     )
 
 
@@ -382,7 +385,7 @@ class MinimalPipeline(_Base):
                 break
         rows.append(State.rest(rows[-1].q))
         modes = [int(Mode.TRACK)] * (len(rows) - 1) + [int(Mode.HOLD)]
-        plan.segment = _segment(self._new_id(), t_s, self.dt, rows, modes, [False] * len(rows), t_obs)
+        plan.segment = _segment(self._new_id(), t_s, self.dt, rows, modes, [False] * len(rows), t_obs, self.committed.id)
         self.times.timing = time.perf_counter() - t0
         return plan
 
@@ -580,4 +583,4 @@ class SafetyPipeline(_Base):
         rows.append(State.rest(end))
         modes.append(int(Mode.HOLD))
         dips.append(cert.dips(cert.tip(end)) if n_brake else dips[-1])
-        return _segment(self._new_id(), t_s, self.dt, rows, modes, dips, t_obs)
+        return _segment(self._new_id(), t_s, self.dt, rows, modes, dips, t_obs, self.committed.id)

@@ -51,6 +51,7 @@ class Segment:
     mode: NDArray[np.int8]
     dips: NDArray[np.bool_]
     t_obs: float = math.nan
+    base_id: int = -1  # the segment it was planned from (-1: none); the follower refuses it on any other
 
     def __post_init__(self) -> None:
         for a in (self.q, self.dq, self.ddq, self.mode, self.dips):
@@ -93,7 +94,9 @@ class Segment:
         )
 
     @staticmethod
-    def from_array(seg_id: int, t0: float, dt: float, rows: FloatArray, t_obs: float = math.nan) -> Segment:
+    def from_array(
+        seg_id: int, t0: float, dt: float, rows: FloatArray, t_obs: float = math.nan, base_id: int = -1
+    ) -> Segment:
         return Segment(
             seg_id,
             t0,
@@ -104,6 +107,7 @@ class Segment:
             rows[:, 18].astype(np.int8),
             rows[:, 19] > 0.5,
             t_obs,
+            base_id,
         )
 
 
@@ -130,7 +134,8 @@ class SegmentFollower:
     """Samples the committed segment at each servo tick's scheduled time.
 
     ``offer`` hands it a new segment (it becomes current at its ``t0``; one whose ``t0`` has already
-    passed is refused: the robot keeps the old one and brakes at its end). The last-line check runs
+    passed, or that was planned from another segment than the one it would follow, is refused: the
+    robot keeps the old one and brakes at its end). The last-line check runs
     once per segment, on every row, when it is offered (a segment is immutable): finite; within the
     position, velocity and acceleration limits; continuous row to row and with the committed segment
     at the switch (no joint moves more than its velocity limit allows in a period). A segment that
@@ -153,12 +158,18 @@ class SegmentFollower:
         self.current, self.pending = seg, None
         self._check = self.check(seg, None)
 
+    @property
+    def latest_id(self) -> int:
+        """The segment a new one must be planned from: the pending one, else the current one."""
+        return self.pending.id if self.pending is not None else self.current.id
+
     def offer(self, seg: Segment, now: float) -> bool:
-        """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past."""
-        if seg.t0 < now - 0.5 * self.dt:
-            self.refused += 1
+        """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past or
+        it was planned from another segment than ``latest_id``."""
+        c = self.pending if self.pending is not None else self.current
+        if seg.t0 < now - 0.5 * self.dt or (seg.base_id >= 0 and seg.base_id != c.id):
+            self.refused += 1  # too late, or planned from a segment that is not the one it would follow
             return False
-        c = self.current
         self.pending = seg
         self._pending_check = self.check(seg, c.q[c.index(seg.t0 - self.dt)])
         return True

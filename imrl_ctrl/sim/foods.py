@@ -59,6 +59,9 @@ def place_particles(
     """
     if not 0.0 < fill_fraction <= 1.0:
         raise ValueError(f"fill_fraction must lie in (0, 1], got {fill_fraction}")
+    if food.empty:  # no food: the arm and the bowl alone
+        z = np.zeros(0)
+        return ParticleSet(np.zeros((0, 3)), z, np.zeros((0, 4)), z, z, np.zeros(0, dtype=bool), 0.0)
     r = food.particle_radius_m
     pos = _lattice(bowl, r, fill_fraction, rng)
     if pos.shape[0] == 0:
@@ -152,7 +155,7 @@ class Cohesion:
         self.range_factor = range_factor
         self.radii = radii_m
         self.weight_n = masses_kg * 9.81
-        self.cutoff = float(range_factor * 2.0 * radii_m.max())
+        self.cutoff = float(range_factor * 2.0 * radii_m.max()) if radii_m.size else 0.0
 
     def forces(self, positions_m: NDArray[np.float64], active: NDArray[np.bool_]) -> NDArray[np.float64]:
         """positions_m: (N, 3) [m]; active: (N,) bool. Returns forces (N, 3) [N]."""

@@ -61,8 +61,9 @@ class World:
         self.data = mujoco.MjData(self.model)
         self.robot = RobotModel(self.model)
         n = self.particles.count
-        self._pq = np.array([self.model.jnt_qposadr[self.model.body_jntadr[b]] for b in self._particle_body])
-        self._pv = np.array([self.model.jnt_dofadr[self.model.body_jntadr[b]] for b in self._particle_body])
+        jnt = self.model.body_jntadr
+        self._pq = np.array([self.model.jnt_qposadr[jnt[b]] for b in self._particle_body], dtype=np.int64)
+        self._pv = np.array([self.model.jnt_dofadr[jnt[b]] for b in self._particle_body], dtype=np.int64)
         self.particle_qpos_index = (self._pq[:, None] + np.arange(3)[None, :]).ravel()
         self._pv_idx = (self._pv[:, None] + np.arange(3)[None, :]).ravel()
         self.active = np.ones(n, dtype=bool)
@@ -143,8 +144,8 @@ class World:
                 priority=1,
             )
         model = spec.compile()
-        body_ids = np.array([model.body(f"food_{i}").id for i in range(p.count)])
-        geom_ids = np.array([model.geom(f"food_{i}_geom").id for i in range(p.count)])
+        body_ids = np.array([model.body(f"food_{i}").id for i in range(p.count)], dtype=np.int64)
+        geom_ids = np.array([model.geom(f"food_{i}_geom").id for i in range(p.count)], dtype=np.int64)
         return model, body_ids, geom_ids
 
     def _classify_geoms(self) -> NDArray[np.int8]:

@@ -45,7 +45,7 @@ def markdown(profile: dict[str, Any]) -> str:
     """The table of profile.md (and the README)."""
 
     def f(v: float) -> str:
-        return "–" if not math.isfinite(v) else (f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}")
+        return "-" if not math.isfinite(v) else (f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}")
 
     lines = [
         f"backend {profile['backend']}, policy {profile['policy']}, food {profile['food']}, safety "

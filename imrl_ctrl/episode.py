@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver, snapshot_decoder, snapshot_size
+from imrl_ctrl.backends.mujoco import (
+    MujocoBackend,
+    SimObserver,
+    sim_backend_factory,
+    snapshot_decoder,
+    snapshot_size,
+)
 from imrl_ctrl.clock import SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
@@ -136,6 +142,7 @@ def run_scoops(
     if cfg.realtime:  # the servo loop and the world in their own process; this one renders and plans
         ex = RealtimeExecutor(
             backend,
+            sim_backend_factory(world, 1.0 / ex_cfg.servo_hz),
             world,
             policy,
             observer,

@@ -20,7 +20,6 @@ robot from the servo side.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import multiprocessing as mp
 import os
@@ -37,7 +36,7 @@ from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.executor import Lifecycle, SegmentResult, State, StepError, guarded
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.servo_process import SEGMENT_META, STATE_META, Channels, ServoSpec, servo_main
-from imrl_ctrl.shm import Channel
+from imrl_ctrl.shm import Channel, SharedFloats
 from imrl_ctrl.telemetry import Telemetry
 from imrl_ctrl.types import JointTarget, ObservationSource, Policy
 from safety.pipeline import Pipeline, Plan
@@ -54,14 +53,16 @@ STARTUP_TIMEOUT_S = 20.0
 
 
 class RealtimeExecutor(Lifecycle):
-    """Same interface as ``Executor`` (start, run_until, new_segment, stop). ``world``: the
-    simulated world (its copy here is the mirror the policy side renders from; the servo process
-    steps the real one), or None for a real robot. ``decode_snapshot(t, payload)`` turns the servo's
-    snapshot into what ``observer.observe`` takes."""
+    """Same interface as ``Executor`` (start, run_until, new_segment, stop). ``backend`` is read once
+    here for the start pose; ``make_backend`` (picklable) builds the one the servo process drives.
+    ``world``: the simulated world (its copy here is the mirror the policy side renders from; the
+    servo process steps its own, rebuilt by ``make_backend``), or None for a real robot.
+    ``decode_snapshot(t, payload)`` turns the servo's snapshot into what ``observer.observe`` takes."""
 
     def __init__(
         self,
         backend: Backend,
+        make_backend: Callable[[], tuple[Backend, Any]],
         world: Any,
         policy: Policy,
         observer: ObservationSource,
@@ -74,7 +75,7 @@ class RealtimeExecutor(Lifecycle):
         max_duration_s: float = 600.0,
     ) -> None:
         super().__init__(policy, observer, pipeline, telemetry)
-        self.backend, self.world, self.cfg = backend, world, config
+        self.backend, self.make_backend, self.world, self.cfg = backend, make_backend, world, config
         self.servo_period_s = 1.0 / config.servo_hz
         self.policy_period_s = 1.0 / config.policy_hz
         self.decode_snapshot = decode_snapshot
@@ -83,7 +84,7 @@ class RealtimeExecutor(Lifecycle):
             segments=Channel(SEGMENT_META, MAX_SEGMENT_ROWS * ROW_WIDTH),
             state=Channel(STATE_META, 12),
             snapshot=Channel(1, max(snapshot_size, 1)),
-            heartbeat=Channel(1, 0),
+            heartbeat=SharedFloats(2),
         )
         self._snapshot_size = snapshot_size
         self._channels_open = True
@@ -110,8 +111,11 @@ class RealtimeExecutor(Lifecycle):
     # --- the servo process -------------------------------------------------------------------
     def _send(self, *msg: Any) -> None:
         if self._conn is not None and self._proc is not None and self._proc.is_alive():
-            with contextlib.suppress(BrokenPipeError, OSError):
+            try:
                 self._conn.send(msg)
+            except (BrokenPipeError, OSError):
+                return  # the servo process is gone: _poll reports it
+            self.ch.heartbeat.values[1] += 1.0  # tells the servo there is something on the pipe
 
     def _stop_robot(self, reason: str) -> None:
         self._send("stop", reason)
@@ -139,7 +143,7 @@ class RealtimeExecutor(Lifecycle):
         """Call the simulated world in the servo process (between scoops); keeps the heartbeat."""
         if self._proc is None or not self._proc.is_alive():
             raise RuntimeError(f"cannot call {name}: the servo process is not running")
-        self._conn.send(("call", name, args))
+        self._send("call", name, args)
         while True:
             self._beat()
             if self._conn.poll(0.05):
@@ -154,7 +158,7 @@ class RealtimeExecutor(Lifecycle):
                 raise RuntimeError(f"cannot call {name}: the servo process died (exit code {self._proc.exitcode})")
 
     def _beat(self) -> None:
-        self.ch.heartbeat.write((self.clock.now(),))
+        self.ch.heartbeat.values[0] = self.clock.now()
 
     def start(self) -> None:
         if self.state is not State.IDLE:
@@ -172,8 +176,7 @@ class RealtimeExecutor(Lifecycle):
         cpu = self.cfg.servo_cpu
         n_cpu = os.cpu_count() or 1
         spec = ServoSpec(
-            backend=self.backend,
-            world=self.world,
+            make_backend=self.make_backend,
             limits=self.pipeline.limits,
             dt=self.servo_period_s,
             epoch=self.clock._t0,
@@ -193,16 +196,26 @@ class RealtimeExecutor(Lifecycle):
             self._fault(f"policy raised {type(err).__name__} in its warm-up: {err}")
             return
         self._beat()
-        ctx = mp.get_context("fork")  # the servo inherits the built world and backend, nothing is pickled
+        # spawn, not fork: a fork inherits locks that other threads (renderers, torch, tqdm) hold
+        ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         self._conn = parent
         self._proc = ctx.Process(target=servo_main, args=(spec, self.ch, child), name="imrl-servo", daemon=True)
         self._proc.start()
         child.close()
-        if not parent.poll(STARTUP_TIMEOUT_S):
-            self._proc.kill()
-            raise RuntimeError(f"the servo process did not start within {STARTUP_TIMEOUT_S} s")
-        _kind, report = parent.recv()
+        try:
+            if not parent.poll(STARTUP_TIMEOUT_S):
+                raise EOFError(f"it did not report ready within {STARTUP_TIMEOUT_S} s")
+            kind, report = parent.recv()
+        except (EOFError, OSError) as err:
+            kind, report = "error", f"the servo process did not start: {err or 'it exited'}"
+        if kind != "ready":
+            self._proc.join(timeout=5.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+            self._proc = None
+            self._fault(str(report))
+            return
         self.servo_report = report
         if spec.cpu is not None and n_cpu > 1 and hasattr(os, "sched_setaffinity"):
             try:  # the policy side keeps off the servo's CPU
@@ -211,6 +224,7 @@ class RealtimeExecutor(Lifecycle):
             except OSError as err:
                 self.servo_report["policy_affinity_error"] = err.strerror
         self.loop = RateLoop(self.clock, self.policy_period_s, t0=self.clock.now())
+        self.pipeline.watchdog.reset(self.clock.now())  # starting the servo process took a while
         self.telemetry.event(now, "state", state=self.state.value)
         self.telemetry.event(now, "servo_process", **self.servo_report)
 

@@ -10,8 +10,9 @@ A fault stops the robot and is reported; the loop goes on holding until told to 
 sends its telemetry back. gc is frozen and disabled in the loop; CPU affinity and SCHED_FIFO are
 asked for and reported, never required.
 
-What crosses: segments in (``Channel``), robot state and snapshots out (``Channel``), a heartbeat
-time in (one shared float), and rare commands and their replies over a pipe (stop, finish, and
+What crosses: segments in (``Channel``), robot state and snapshots out (``Channel``), the heartbeat
+time and a count of messages sent in (``SharedFloats``), and rare commands and their replies over a
+pipe (read only when the count changed) (stop, finish, and
 calls into the simulated world between scoops: scoring reads, taking eaten food out).
 """
 
@@ -21,6 +22,7 @@ import gc
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any
@@ -31,7 +33,7 @@ from numpy.typing import NDArray
 from imrl_ctrl.backends.base import Backend, BackendError
 from imrl_ctrl.clock import Clock, MonotonicClock, RealtimeSimClock
 from imrl_ctrl.rate import RateLoop
-from imrl_ctrl.shm import Channel
+from imrl_ctrl.shm import Channel, SharedFloats
 from imrl_ctrl.telemetry import SCALARS, VECTORS
 from imrl_ctrl.types import Setpoint
 from safety.limits import JointLimits
@@ -51,10 +53,10 @@ WORLD_CALLS = frozenset(
 
 @dataclass
 class ServoSpec:
-    """What the servo process needs (it is forked, so these are inherited, not pickled)."""
+    """What the servo process needs (pickled to a spawned process: it inherits nothing)."""
 
-    backend: Backend
-    world: Any  # imrl_ctrl.sim.scene.World in simulation, else None (a real robot)
+    #: builds the backend in the servo process, with the simulated world it steps (None on a robot)
+    make_backend: Callable[[], tuple[Backend, Any]]
     limits: JointLimits
     dt: float
     epoch: float  # time.monotonic() at the executor clock's zero
@@ -74,7 +76,7 @@ class Channels:
     segments: Channel  # policy side -> servo: packed Segment rows
     state: Channel  # servo -> policy side: robot state every tick
     snapshot: Channel  # servo -> policy side: qpos, qvel, active particles
-    heartbeat: Channel  # policy side -> servo: its clock time, each loop
+    heartbeat: SharedFloats  # policy side -> servo: [its clock time each loop, messages sent on the pipe]
 
 
 def realtime_setup(cpu: int | None, fifo_priority: int) -> dict[str, Any]:
@@ -102,7 +104,8 @@ def realtime_setup(cpu: int | None, fifo_priority: int) -> dict[str, Any]:
 class _Servo:
     def __init__(self, spec: ServoSpec, ch: Channels, conn: Connection) -> None:
         self.spec, self.ch, self.conn = spec, ch, conn
-        w = spec.world
+        self.backend, self.world = spec.make_backend()
+        w = self.world
         self.clock: Clock = (
             RealtimeSimClock(w, epoch=spec.epoch)
             if w is not None
@@ -123,10 +126,10 @@ class _Servo:
         if not self.fault:
             self.fault = reason
             self.conn.send(("fault", reason))
-        self.spec.backend.stop(reason)
+        self.backend.stop(reason)
 
     def _call(self, name: str, args: tuple[Any, ...]) -> Any:
-        w = self.spec.world
+        w = self.world
         if w is None or name not in WORLD_CALLS:
             raise ValueError(f"no world call {name!r} on this backend")
         if name == "contact_reset":
@@ -144,7 +147,7 @@ class _Servo:
                 return False
             if kind == "stop":
                 self.stopped = True
-                self.spec.backend.stop(msg[1])
+                self.backend.stop(msg[1])
             elif kind == "new_segment":
                 self.loaded = False
             elif kind == "call":
@@ -159,11 +162,15 @@ class _Servo:
         dt = spec.dt
         t0 = self.clock.now()
         self.follower.reset(Segment.rest(spec.q0, t0, dt))
+        self._warm(t0)
+        t0 = self.clock.now()
         loop = RateLoop(self.clock, dt, t0=t0)
-        backend = spec.backend
-        w = spec.world
+        backend = self.backend
+        w = self.world
         late_n = spec.late_fault_count
+        hb = ch.heartbeat.values
         last_hb = t0
+        msgs_seen = 0.0
         physics0 = 0.0
         while True:
             tw = time.perf_counter()
@@ -202,9 +209,7 @@ class _Servo:
             if loop.consecutive_late >= late_n and not self.fault:
                 self.counters["late_tick_faults"] += 1
                 self._stop(self._late_reason(loop.consecutive_late, physics))
-            hb = ch.heartbeat.read(new_only=False)
-            if hb is not None:
-                last_hb = float(hb[0][0])
+            last_hb = max(last_hb, float(hb[0]))  # the loop's start counts as the first beat
             if tick.actual - last_hb > spec.stop_after_s and not self.fault:
                 self.counters["policy_silent"] += 1
                 quiet = tick.actual - last_hb
@@ -221,8 +226,10 @@ class _Servo:
             if w is not None and tick.k % spec.snapshot_every == 0:
                 d = w.data
                 ch.snapshot.write((float(d.time),), np.concatenate([d.qpos, d.qvel, w.active.astype(np.float64)]))
-            if not self._commands():
-                break
+            if hb[1] != msgs_seen:  # the pipe is only polled when the policy side has sent something
+                msgs_seen = hb[1]
+                if not self._commands():
+                    break
             c1 = time.perf_counter()
             if self.n < spec.max_ticks:
                 self.scalars[self.n] = (
@@ -245,6 +252,24 @@ class _Servo:
             )
         )  # fmt: skip
 
+    def _warm(self, t0: float, n: int = 300) -> None:
+        """Run the tick's reads and writes (nothing commanded) before the clock starts: a forked
+        process pays a copy-on-write page fault the first time it touches each page it shares with
+        its parent, which made the first few hundred real ticks up to 10x slower."""
+        ch = self.ch
+        w = self.world
+        for _ in range(n):
+            smp = self.follower.sample(t0)
+            st = self.backend.read_state()
+            ch.state.write(
+                (t0, 0, smp.segment_id, 0, 0, 0, 0, 0, self.follower.latest_id), np.concatenate([st.q, st.dq])
+            )
+            if w is not None:
+                d = w.data
+                ch.snapshot.write((float(d.time),), np.concatenate([d.qpos, d.qvel, w.active.astype(np.float64)]))
+        self.scalars[:] = 0.0  # touch the telemetry buffers too
+        self.vectors[:] = 0.0
+
     def _late_reason(self, n: int, physics_s: float) -> str:
         dt_ms = self.spec.dt * 1e3
         if physics_s > 0.8 * self.spec.dt:
@@ -256,16 +281,22 @@ class _Servo:
 
 
 def servo_main(spec: ServoSpec, ch: Channels, conn: Connection) -> None:
-    """Entry point of the servo process (forked)."""
-    report = realtime_setup(spec.cpu, spec.fifo_priority)
-    servo = _Servo(spec, ch, conn)
-    conn.send(("ready", report))
+    """Entry point of the servo process (spawned)."""
     try:
-        servo.run()
-    except BaseException as err:  # whatever kills the loop stops the robot first, then is reported
-        spec.backend.stop(f"servo process failed: {err}")
-        conn.send(("fault", f"servo process raised {type(err).__name__}: {err}"))
-        raise
-    finally:
-        spec.backend.stop("servo process finished")
+        servo = _Servo(spec, ch, conn)
+    except Exception as err:  # the backend could not be built: say so, the policy side faults
+        conn.send(("error", f"the servo process could not start its backend: {type(err).__name__}: {err}"))
         conn.close()
+        return
+    report = realtime_setup(spec.cpu, spec.fifo_priority)
+    with servo.backend:
+        conn.send(("ready", report))
+        try:
+            servo.run()
+        except BaseException as err:  # whatever kills the loop stops the robot first, then is reported
+            servo.backend.stop(f"servo process failed: {err}")
+            conn.send(("fault", f"servo process raised {type(err).__name__}: {err}"))
+            raise
+        finally:
+            servo.backend.stop("servo process finished")
+            conn.close()

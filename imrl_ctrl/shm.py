@@ -17,16 +17,27 @@ FloatArray = NDArray[np.float64]
 _HDR = 2
 
 
-class Channel:
-    """``meta_size`` floats of metadata and up to ``capacity`` floats of payload per message."""
+def _attach(name: str) -> shared_memory.SharedMemory:
+    """Open an existing block in another process. A spawned process shares its parent's resource
+    tracker, where the block is registered already: the creator alone unlinks it."""
+    return shared_memory.SharedMemory(name=name)
 
-    def __init__(self, meta_size: int, capacity: int) -> None:
+
+class Channel:
+    """``meta_size`` floats of metadata and up to ``capacity`` floats of payload per message. Pickling
+    it (to a spawned process) passes the block's name: the other side attaches to the same memory."""
+
+    def __init__(self, meta_size: int, capacity: int, _name: str | None = None) -> None:
         self.meta_size, self.capacity = meta_size, capacity
-        size = 8 * (_HDR + meta_size + capacity)
-        self._shm = shared_memory.SharedMemory(create=True, size=size)
-        self._buf: FloatArray = np.ndarray((_HDR + meta_size + capacity,), dtype=np.float64, buffer=self._shm.buf)
-        self._buf[:] = 0.0
+        n = _HDR + meta_size + capacity
+        self._shm = shared_memory.SharedMemory(create=True, size=8 * n) if _name is None else _attach(_name)
+        self._buf: FloatArray = np.ndarray((n,), dtype=np.float64, buffer=self._shm.buf)
+        if _name is None:
+            self._buf[:] = 0.0
         self._seen = 0.0
+
+    def __reduce__(self) -> tuple[type[Channel], tuple[int, int, str]]:
+        return Channel, (self.meta_size, self.capacity, self._shm.name)
 
     def write(self, meta: FloatArray | list[float] | tuple[float, ...], payload: FloatArray | None = None) -> None:
         """Publish one message (``payload`` is flattened; at most ``capacity`` floats)."""
@@ -64,6 +75,27 @@ class Channel:
 
     def close(self, unlink: bool = False) -> None:
         self._buf = np.zeros(0)  # drop the view first: shared memory with exported pointers cannot close
+        self._shm.close()
+        if unlink:
+            self._shm.unlink()
+
+
+class SharedFloats:
+    """A few float64 slots in shared memory, each written by one side: an aligned 8-byte store or
+    load is atomic on x86-64, so a slot needs no lock (the heartbeat time, a message counter)."""
+
+    def __init__(self, n: int, _name: str | None = None) -> None:
+        self.n = n
+        self._shm = shared_memory.SharedMemory(create=True, size=8 * n) if _name is None else _attach(_name)
+        self.values: FloatArray = np.ndarray((n,), dtype=np.float64, buffer=self._shm.buf)
+        if _name is None:
+            self.values[:] = 0.0
+
+    def __reduce__(self) -> tuple[type[SharedFloats], tuple[int, str]]:
+        return SharedFloats, (self.n, self._shm.name)
+
+    def close(self, unlink: bool = False) -> None:
+        self.values = np.zeros(0)
         self._shm.close()
         if unlink:
             self._shm.unlink()

@@ -385,7 +385,9 @@ class MinimalPipeline(_Base):
                 break
         rows.append(State.rest(rows[-1].q))
         modes = [int(Mode.TRACK)] * (len(rows) - 1) + [int(Mode.HOLD)]
-        plan.segment = _segment(self._new_id(), t_s, self.dt, rows, modes, [False] * len(rows), t_obs, self.committed.id)
+        plan.segment = _segment(
+            self._new_id(), t_s, self.dt, rows, modes, [False] * len(rows), t_obs, self.committed.id
+        )
         self.times.timing = time.perf_counter() - t0
         return plan
 

@@ -11,6 +11,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from types import TracebackType
 from typing import Self
 
@@ -21,7 +22,7 @@ from numpy.typing import NDArray
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.sim.cameras import CAMERAS, Cameras
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.scene import World
+from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Frames, Observation, RobotState, Setpoint, frozen_array
 
 
@@ -49,13 +50,10 @@ class MujocoBackend:
     def read_state(self) -> RobotState:
         d = self.world.data
         r = self.world.robot
-        return RobotState(
-            t=float(d.time),
-            q=frozen_array(r.q(d)),
-            dq=frozen_array(r.dq(d)),
-            protective_stop=self.protective_stop,
-            fault=self.stopped_reason,
-        )
+        q, dq = r.q(d), r.dq(d)  # copies
+        q.setflags(write=False)
+        dq.setflags(write=False)
+        return RobotState(float(d.time), q, dq, self.protective_stop, self.stopped_reason)
 
     def command(self, sp: Setpoint) -> Setpoint:
         if self.stopped_reason is not None or self.protective_stop:
@@ -145,9 +143,7 @@ class SimObserver:
         d, cams = self._pose(snap), self._cameras()
         return {c: cams.render(d, c) for c in CAMERAS}
 
-    def render_with_masks(
-        self, snap: Snapshot
-    ) -> tuple[dict[str, NDArray[np.uint8]], dict[str, NDArray[np.bool_]]]:
+    def render_with_masks(self, snap: Snapshot) -> tuple[dict[str, NDArray[np.uint8]], dict[str, NDArray[np.bool_]]]:
         """RGB (H, W, 3) uint8 and the ground-truth target-food mask (H, W) bool per camera; the
         mask covers the particles active in ``snap`` (eaten ones are excluded)."""
         d, cams = self._pose(snap), self._cameras()
@@ -207,3 +203,29 @@ def snapshot_decoder(world: World) -> Callable[[float, NDArray[np.float64]], Sna
         return Snapshot(t, payload[:nq].copy(), payload[nq : nq + nv].copy(), payload[nq + nv :] > 0.5)
 
     return decode
+
+
+def world_state(world: World) -> NDArray[np.float64]:
+    """The world's whole integration state (time, qpos, qvel, controls, applied forces, warm start)."""
+    sig = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(world.model, sig))
+    mujoco.mj_getState(world.model, world.data, state, sig)
+    return state
+
+
+def restore_sim_backend(
+    scene: SceneSpec, state: NDArray[np.float64], active: NDArray[np.bool_], servo_period_s: float
+) -> tuple[MujocoBackend, World]:
+    """The same world rebuilt in another process (the scene is deterministic for its seed) and put in
+    the given state, with the particles not in ``active`` taken out: a backend for the servo process."""
+    world = World(scene)
+    if not active.all():
+        world.remove_particles(~active)
+    mujoco.mj_setState(world.model, world.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(world.model, world.data)
+    return MujocoBackend(world, servo_period_s), world
+
+
+def sim_backend_factory(world: World, servo_period_s: float) -> Callable[[], tuple[MujocoBackend, World]]:
+    """A picklable factory of ``world``'s backend as it is now, for a spawned servo process."""
+    return partial(restore_sim_backend, world.scene, world_state(world), world.active.copy(), servo_period_s)

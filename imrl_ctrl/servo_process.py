@@ -221,8 +221,8 @@ class _Servo:
             dq = np.asarray(st.dq) if st is not None else np.zeros(6)
             physics0 += physics
             fault = 1.0 if self.fault else 0.0
-            meta = (now, tick.k, smp.segment_id, *self.last_offer, fault, physics0, loop.ticks, self.follower.latest_id)
-            ch.state.write(meta, np.concatenate([q, dq]))
+            state_meta = (now, tick.k, smp.segment_id, *self.last_offer, fault, physics0, loop.ticks, self.follower.latest_id)
+            ch.state.write(state_meta, np.concatenate([q, dq]))
             if w is not None and tick.k % spec.snapshot_every == 0:
                 d = w.data
                 ch.snapshot.write((float(d.time),), np.concatenate([d.qpos, d.qvel, w.active.astype(np.float64)]))

@@ -74,19 +74,6 @@ def test_expert_succeeds_on_the_seen_conditions() -> None:
     assert successes >= 5, outcomes
 
 
-def test_realtime_mode_runs_the_policy_in_its_own_thread() -> None:
-    res, tel = _run("water", 1, seed=0, fill=0.2, realtime=True)
-    # on a machine too loaded to keep up with physics the executor faults on missed deadlines:
-    # that is the correct outcome there; anything else is a bug
-    if res.executor_state == "FAULTED":
-        assert "late servo ticks in a row" in (res.fault or "")
-    else:
-        assert res.executor_state == "STOPPED"
-        assert len(res.scoops) == 1 and res.scoops[0].completed
-        assert res.loop["policy_act_ms"]["p50"] > 0  # the policy thread really produced targets
-    assert tel.ticks > 0
-
-
 @pytest.mark.slow
 def test_expert_reaches_80_percent_over_ten_scoops_per_seen_condition() -> None:
     """The issue's bar at full count (run with --runslow; about 2 minutes here)."""

@@ -221,7 +221,8 @@ class _Servo:
             dq = np.asarray(st.dq) if st is not None else np.zeros(6)
             physics0 += physics
             fault = 1.0 if self.fault else 0.0
-            state_meta = (now, tick.k, smp.segment_id, *self.last_offer, fault, physics0, loop.ticks, self.follower.latest_id)
+            latest = self.follower.latest_id
+            state_meta = (now, tick.k, smp.segment_id, *self.last_offer, fault, physics0, loop.ticks, latest)
             ch.state.write(state_meta, np.concatenate([q, dq]))
             if w is not None and tick.k % spec.snapshot_every == 0:
                 d = w.data

@@ -514,6 +514,22 @@ def load_safety(name_or_path: str = "default") -> SafetyConfig:
     return load(SafetyConfig, "safety", name_or_path)
 
 
+#: the safety choice that keeps only validation, tracking and the last-line check (the baseline)
+SAFETY_OFF = "off"
+
+
+def load_safety_choice(name_or_path: str) -> SafetyConfig | None:
+    """The safety layer a run asks for: its config, or None for ``off``. The one place that tells
+    the two apart; a bad name or file is a ConfigError."""
+    return None if name_or_path == SAFETY_OFF else load_safety(name_or_path)
+
+
+def safety_json(name_or_path: str) -> dict[str, Any] | str:
+    """What a summary records of the safety choice: the resolved config, or "off"."""
+    cfg = load_safety_choice(name_or_path)
+    return SAFETY_OFF if cfg is None else cfg.model_dump(mode="json")
+
+
 def load_run(name_or_path: str = "default", overrides: dict[str, Any] | None = None) -> RunConfig:
     path = resolve_path("run", name_or_path)
     data = load_yaml(path) or {}

@@ -37,7 +37,7 @@ from imrl_ctrl.config import (
     load_food,
     load_robot,
     load_run,
-    load_safety,
+    safety_json,
 )
 from imrl_ctrl.eval_store import EpisodeRecord, Group, RecordKey, digest
 from imrl_ctrl.types import Policy
@@ -211,7 +211,7 @@ def prepare(cfg: EvalConfig) -> Matrix:
 
     base = load_run(cfg.run, {"safety": cfg.safety, "fill_fraction": cfg.fill_fraction, "realtime": False})
     robot = load_robot(base.robot)
-    safety = load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off"
+    safety = safety_json(cfg.safety)
     conds = conditions(cfg)
     bowls: dict[str, BowlConfig] = {}
     foods: dict[str, FoodConfig] = {}

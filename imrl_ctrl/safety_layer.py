@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imrl_ctrl.config import RobotConfig, SafetyConfig, load_safety
+from imrl_ctrl.config import RobotConfig, SafetyConfig, load_safety_choice
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.scene import ASSET_DIR
 from safety.collision import CollisionModel
@@ -16,7 +16,6 @@ from safety.pipeline import MinimalPipeline, SafetyPipeline
 from safety.watchdog import Watchdog
 
 ROBOT_MJCF = ASSET_DIR / "ur3e.xml"
-OFF = "off"
 
 
 def joint_limits(robot: RobotConfig, cfg: SafetyConfig) -> JointLimits:
@@ -61,17 +60,18 @@ def build_pipeline(
 ) -> SafetyPipeline | MinimalPipeline:
     """The full layer from a safety config (a name, a path, or a loaded config), or the bare
     baseline for ``'off'`` (validation, tracking filter, last line, with the default watchdog)."""
-    if isinstance(safety, str) and safety == OFF:
-        cfg = SafetyConfig()
-        wd = cfg.watchdog
+    chosen = load_safety_choice(safety) if isinstance(safety, str) else safety
+    if chosen is None:
+        base = SafetyConfig()
+        wd = base.watchdog
         return MinimalPipeline(
-            joint_limits(robot, cfg),
+            joint_limits(robot, base),
             servo_dt_s,
             policy_period_s,
-            cfg.validation.max_target_age_s,
+            base.validation.max_target_age_s,
             Watchdog(wd.hold_after_s, wd.stop_after_s, wd.late_tick_fault_count),
         )
-    cfg = load_safety(safety) if isinstance(safety, str) else safety
+    cfg = chosen
     limits = joint_limits(robot, cfg)
     cart = cartesian_limits(cfg, bowl, bowl_origin_m)
     kin = Kinematics.from_xml(ROBOT_MJCF)

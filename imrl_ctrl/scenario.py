@@ -43,7 +43,17 @@ from pydantic import Field, ValidationError, model_validator
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.backends.mujoco import MujocoBackend, SimObserver
 from imrl_ctrl.clock import SimClock
-from imrl_ctrl.config import ConfigError, _Strict, load_bowl, load_food, load_robot, load_run, load_safety, read_yaml
+from imrl_ctrl.config import (
+    ConfigError,
+    _Strict,
+    load_bowl,
+    load_food,
+    load_robot,
+    load_run,
+    load_safety,
+    load_safety_choice,
+    read_yaml,
+)
 from imrl_ctrl.executor import Executor, State
 from imrl_ctrl.safety_layer import build_pipeline, joint_limits
 from imrl_ctrl.sim.expert import ScriptedExpert
@@ -334,7 +344,7 @@ def run_scenario(sc: Scenario, path: str = "") -> ScenarioReport:
         faulted = ex.state is State.FAULTED
         ex.stop()
         # after a fault, watch the robot come to rest (the sim keeps running with the robot stopped)
-        cfg = load_safety(sc.safety) if sc.safety != "off" else None
+        cfg = load_safety_choice(sc.safety)
         limits = joint_limits(robot, cfg) if cfg is not None else pipeline.limits
         braking_s = limits.worst_braking_time_s()
         after: list[tuple[float, float]] = []

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_run, load_safety
+from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_run, load_safety_choice
 
 SERVO_BUDGET_US = 100.0
 
@@ -61,7 +61,7 @@ def _bare(cfg: Any, robot: Any, world_bowl: Any, origin: Any, q_ref: np.ndarray)
     from safety.pipeline import SafetyPipeline
     from safety.timing import bare_calculate_seconds
 
-    safety = cfg.safety if cfg.safety != "off" else "default"
+    safety = "default" if load_safety_choice(cfg.safety) is None else cfg.safety
     ex = cfg.executor
     pipe = build_pipeline(safety, robot, world_bowl, origin, cfg.sim.table_height_m, 1 / ex.servo_hz, 1 / ex.policy_hz)
     if not isinstance(pipe, SafetyPipeline):
@@ -97,8 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_run(args.config, overrides)
         bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
-        if cfg.safety != "off":
-            load_safety(cfg.safety)
+        load_safety_choice(cfg.safety)
         from imrl_ctrl.policy_factory import make_policy
 
         policy, desc = make_policy(cfg.policy, cfg.executor.policy_hz, cfg.seed)

@@ -31,7 +31,7 @@ from imrl_ctrl.config import (
     load_record,
     load_robot,
     load_run,
-    load_safety,
+    safety_json,
 )
 from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         bowl: BowlConfig = load_bowl(cfg.bowl)
         foods: dict[str, FoodConfig] = {name: load_food(name) for name in cfg.foods}
         robot: RobotConfig = load_robot(cfg.robot)
-        safety = load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off"
+        safety = safety_json(cfg.safety)
         base = load_run(
             cfg.run,
             {

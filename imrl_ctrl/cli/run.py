@@ -14,7 +14,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.config import ConfigError, RunConfig, load_bowl, load_food, load_robot, load_run, load_safety
+from imrl_ctrl.config import (
+    ConfigError,
+    RunConfig,
+    load_bowl,
+    load_food,
+    load_robot,
+    load_run,
+    load_safety_choice,
+    safety_json,
+)
 from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.report import scoop_table, write_contact_sheet
@@ -65,7 +74,7 @@ def open_recording(args: argparse.Namespace, cfg: RunConfig, policy_desc: str) -
         "bowl": load_bowl(cfg.bowl).model_dump(mode="json"),
         "foods": {cfg.food: load_food(cfg.food).model_dump(mode="json")},
         "robot": load_robot(cfg.robot).model_dump(mode="json"),
-        "safety": load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off",
+        "safety": safety_json(cfg.safety),
         "render_size_px": cfg.sim.render_size_px,
         "policy": policy_desc,
         "cameras": {"eye_in_hand_rgb": "wrist_cam", "env_rgb": "env_cam"},
@@ -97,8 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = resolve_config(args)
         bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
-        if cfg.safety != "off":
-            load_safety(cfg.safety)  # a bad safety config is a usage error, before anything runs
+        load_safety_choice(cfg.safety)  # a bad safety config is a usage error, before anything runs
         policy, policy_desc = make_policy(cfg.policy, cfg.executor.policy_hz, cfg.seed, sample=args.sample)
         writer = open_recording(args, cfg, policy_desc)
     except (ConfigError, UsageError, RecordingError) as err:
@@ -179,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             "bowl": bowl.model_dump(mode="json"),
             "food": food.model_dump(mode="json"),
             "robot": robot.model_dump(mode="json"),
-            "safety": load_safety(cfg.safety).model_dump(mode="json") if cfg.safety != "off" else "off",
+            "safety": safety_json(cfg.safety),
         },
         "record": {"path": str(writer.path), "demos": writer.demos, "samples": writer.samples} if writer else None,
         "files": {

@@ -179,7 +179,6 @@ class RealtimeExecutor(Lifecycle):
             make_backend=self.make_backend,
             limits=self.pipeline.limits,
             dt=self.servo_period_s,
-            epoch=self.clock._t0,
             offset=self.clock._offset,
             q0=np.asarray(st.q, dtype=np.float64),
             stop_after_s=self.pipeline.watchdog.stop_after_s,
@@ -206,9 +205,9 @@ class RealtimeExecutor(Lifecycle):
         try:
             if not parent.poll(STARTUP_TIMEOUT_S):
                 raise EOFError(f"it did not report ready within {STARTUP_TIMEOUT_S} s")
-            kind, report = parent.recv()
+            kind, report, *clock = parent.recv()
         except (EOFError, OSError) as err:
-            kind, report = "error", f"the servo process did not start: {err or 'it exited'}"
+            kind, report, clock = "error", f"the servo process did not start: {err or 'it exited'}", []
         if kind != "ready":
             self._proc.join(timeout=5.0)
             if self._proc.is_alive():
@@ -217,6 +216,7 @@ class RealtimeExecutor(Lifecycle):
             self._fault(str(report))
             return
         self.servo_report = report
+        self.clock = MonotonicClock(epoch=clock[0], offset=clock[1])  # the servo's clock, from now on
         if spec.cpu is not None and n_cpu > 1 and hasattr(os, "sched_setaffinity"):
             try:  # the policy side keeps off the servo's CPU
                 os.sched_setaffinity(0, set(range(n_cpu)) - {spec.cpu})

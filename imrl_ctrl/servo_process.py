@@ -59,8 +59,7 @@ class ServoSpec:
     make_backend: Callable[[], tuple[Backend, Any]]
     limits: JointLimits
     dt: float
-    epoch: float  # time.monotonic() at the executor clock's zero
-    offset: float  # the executor clock's reading at epoch [s]
+    offset: float  # the executor clock's reading at its start, without a simulated world [s]
     q0: FloatArray
     stop_after_s: float  # the policy side silent this long: stop and fault
     late_fault_count: int
@@ -106,11 +105,10 @@ class _Servo:
         self.spec, self.ch, self.conn = spec, ch, conn
         self.backend, self.world = spec.make_backend()
         w = self.world
-        self.clock: Clock = (
-            RealtimeSimClock(w, epoch=spec.epoch)
-            if w is not None
-            else MonotonicClock(epoch=spec.epoch, offset=spec.offset)
-        )
+        #: the executor's clock: zero (plus the world's time) when the loop is about to start, so the
+        #: physics has nothing to catch up; the policy side adopts it from the ready message
+        self.epoch, self.offset = time.monotonic(), float(w.time) if w is not None else spec.offset
+        self.clock: Clock = MonotonicClock(epoch=self.epoch, offset=self.offset)
         self.follower = SegmentFollower(spec.limits, spec.dt)
         self.fault = ""
         self.stopped = False
@@ -160,9 +158,6 @@ class _Servo:
     def run(self) -> None:
         spec, ch = self.spec, self.ch
         dt = spec.dt
-        t0 = self.clock.now()
-        self.follower.reset(Segment.rest(spec.q0, t0, dt))
-        self._warm(t0)
         t0 = self.clock.now()
         loop = RateLoop(self.clock, dt, t0=t0)
         backend = self.backend
@@ -253,6 +248,19 @@ class _Servo:
             )
         )  # fmt: skip
 
+    def prepare(self) -> None:
+        """Touch what the loop touches, then start the clock (at the world's time: nothing to catch up)."""
+        self.follower.reset(Segment.rest(self.spec.q0, self.offset, self.spec.dt))
+        self._warm(self.offset)
+        w = self.world
+        self.epoch = time.monotonic()
+        self.clock = (
+            RealtimeSimClock(w, epoch=self.epoch)
+            if w is not None
+            else MonotonicClock(epoch=self.epoch, offset=self.offset)
+        )
+        self.follower.reset(Segment.rest(self.spec.q0, self.clock.now(), self.spec.dt))
+
     def _warm(self, t0: float, n: int = 300) -> None:
         """Run the tick's reads and writes (nothing commanded) before the clock starts: a forked
         process pays a copy-on-write page fault the first time it touches each page it shares with
@@ -290,8 +298,9 @@ def servo_main(spec: ServoSpec, ch: Channels, conn: Connection) -> None:
         conn.close()
         return
     report = realtime_setup(spec.cpu, spec.fifo_priority)
+    servo.prepare()
     with servo.backend:
-        conn.send(("ready", report))
+        conn.send(("ready", report, servo.epoch, servo.offset))
         try:
             servo.run()
         except BaseException as err:  # whatever kills the loop stops the robot first, then is reported

@@ -97,13 +97,14 @@ class Segment:
     def from_array(
         seg_id: int, t0: float, dt: float, rows: FloatArray, t_obs: float = math.nan, base_id: int = -1
     ) -> Segment:
-        return Segment(
+        """From packed rows (n, ROW_WIDTH), which the segment then owns (its arrays are views)."""
+        return Segment(  # views: ``rows`` is the caller's own copy
             seg_id,
             t0,
             dt,
-            rows[:, 0:6].copy(),
-            rows[:, 6:12].copy(),
-            rows[:, 12:18].copy(),
+            rows[:, 0:6],
+            rows[:, 6:12],
+            rows[:, 12:18],
             rows[:, 18].astype(np.int8),
             rows[:, 19] > 0.5,
             t_obs,
@@ -131,16 +132,15 @@ class Sample:
 
 
 class SegmentFollower:
-    """Samples the committed segment at each servo tick's scheduled time.
+    """Samples the committed segment at each servo tick's scheduled time and checks the setpoint.
 
     ``offer`` hands it a new segment (it becomes current at its ``t0``; one whose ``t0`` has already
     passed, or that was planned from another segment than the one it would follow, is refused: the
-    robot keeps the old one and brakes at its end). The last-line check runs
-    once per segment, on every row, when it is offered (a segment is immutable): finite; within the
-    position, velocity and acceleration limits; continuous row to row and with the committed segment
-    at the switch (no joint moves more than its velocity limit allows in a period). A segment that
-    fails is still switched to at its time, and from then every sample carries the reason (the
-    caller stops the robot: it never guesses a setpoint). The tick itself only indexes the table.
+    robot keeps the old one and brakes at its end). Every sample gets the last-line check: finite;
+    within the position, velocity and acceleration limits; continuous with the last sample (no joint
+    moves more than its velocity limit allows over the periods between them). It is plain Python on
+    18 floats (a few microseconds, the same every tick: numpy's per-call cost is higher on six
+    numbers). A sample that fails carries the reason: the caller stops the robot, never guesses.
     """
 
     def __init__(self, limits: JointLimits, dt: float) -> None:
@@ -149,14 +149,17 @@ class SegmentFollower:
         self.current = Segment.rest(np.zeros(6), 0.0, dt)
         self.pending: Segment | None = None
         self.refused = 0
-        self._check = ""
-        self._pending_check = ""
-        self._vmax_tol = limits.velocity_max * (1 + LIMIT_REL_TOL)
-        self._amax_tol = limits.acceleration_max * (1 + LIMIT_REL_TOL)
+        vmax = limits.velocity_max * (1 + LIMIT_REL_TOL)
+        amax = limits.acceleration_max * (1 + LIMIT_REL_TOL)
+        self._qlo = (limits.position_min - POSITION_TOL_RAD).tolist()
+        self._qhi = (limits.position_max + POSITION_TOL_RAD).tolist()
+        self._vmax, self._amax = vmax.tolist(), amax.tolist()
+        self._last: list[float] | None = None
+        self._last_t = 0.0
 
     def reset(self, seg: Segment) -> None:
         self.current, self.pending = seg, None
-        self._check = self.check(seg, None)
+        self._last = None
 
     @property
     def latest_id(self) -> int:
@@ -166,30 +169,29 @@ class SegmentFollower:
     def offer(self, seg: Segment, now: float) -> bool:
         """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past or
         it was planned from another segment than ``latest_id``."""
-        c = self.pending if self.pending is not None else self.current
-        if seg.t0 < now - 0.5 * self.dt or (seg.base_id >= 0 and seg.base_id != c.id):
+        base = self.pending if self.pending is not None else self.current
+        if seg.t0 < now - 0.5 * self.dt or (seg.base_id >= 0 and seg.base_id != base.id):
             self.refused += 1  # too late, or planned from a segment that is not the one it would follow
             return False
         self.pending = seg
-        self._pending_check = self.check(seg, c.q[c.index(seg.t0 - self.dt)])
         return True
 
-    def check(self, seg: Segment, before: FloatArray | None) -> str:
-        """'' when every row of ``seg`` passes the last-line check (and its first row continues
-        ``before`` (6,) [rad], the committed setpoint one period earlier); else the reason."""
-        q, dq, ddq = seg.q, seg.dq, seg.ddq
-        if not (np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(ddq).all()):
+    def check(self, q: list[float], dq: list[float], ddq: list[float], t: float) -> str:
+        """'' when the setpoint (each (6,), as lists) at ``t`` [s] passes the last-line check; else why."""
+        qlo, qhi, vmax, amax = self._qlo, self._qhi, self._vmax, self._amax
+        if not math.isfinite(sum(q) + sum(dq) + sum(ddq)):
             return "setpoint is not finite"
-        lim = self.limits
-        if (q < lim.position_min - POSITION_TOL_RAD).any() or (q > lim.position_max + POSITION_TOL_RAD).any():
-            return "setpoint outside position limits"
-        if (np.abs(dq) > self._vmax_tol).any():
-            return "setpoint velocity over its limit"
-        if (np.abs(ddq) > self._amax_tol).any():
-            return "setpoint acceleration over its limit"
-        path = q if before is None else np.vstack([before, q])
-        if (np.abs(np.diff(path, axis=0)) > self._vmax_tol * self.dt + 1e-9).any():
-            return "setpoint jumps from the last command (faster than the velocity limit)"
+        last = self._last
+        step = self.dt * max(1.0, round((t - self._last_t) / self.dt)) if last is not None else 0.0
+        for j in range(6):
+            if not qlo[j] <= q[j] <= qhi[j]:
+                return "setpoint outside position limits"
+            if abs(dq[j]) > vmax[j]:
+                return "setpoint velocity over its limit"
+            if abs(ddq[j]) > amax[j]:
+                return "setpoint acceleration over its limit"
+            if last is not None and abs(q[j] - last[j]) > vmax[j] * step + 1e-9:
+                return "setpoint jumps from the last command (faster than the velocity limit)"
         return ""
 
     def sample(self, t: float) -> Sample:
@@ -198,9 +200,11 @@ class SegmentFollower:
         p = self.pending
         if p is not None and t >= p.t0 - 0.5 * self.dt:
             self.current, self.pending, switched = p, None, True
-            self._check = self._pending_check
         seg = self.current
         i = seg.index(t)
-        return Sample(
-            seg.q[i], seg.dq[i], seg.ddq[i], int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, self._check
-        )
+        q, dq, ddq = seg.q[i], seg.dq[i], seg.ddq[i]
+        ql = q.tolist()
+        why = self.check(ql, dq.tolist(), ddq.tolist(), t)
+        if not why:
+            self._last, self._last_t = ql, t
+        return Sample(q, dq, ddq, int(seg.mode[i]), bool(seg.dips[i]), seg.id, switched, why)

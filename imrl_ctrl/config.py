@@ -192,6 +192,9 @@ class ExecutorConfig(_Strict):
     servo_cpu: int | None = Field(default=-1, description="CPU for the servo process (-1: the last; null: any)")
     servo_fifo_priority: int = Field(default=50, ge=0, le=99, description="SCHED_FIFO priority asked for (0: none)")
     snapshot_hz: float = Field(default=50.0, gt=0, le=500, description="simulation snapshots for the policy side")
+    servo_spin_s: float = Field(
+        default=0.0003, ge=0.0, le=0.01, description="the servo clock busy-waits this long before each deadline"
+    )
 
 
 Vec6 = tuple[float, float, float, float, float, float]

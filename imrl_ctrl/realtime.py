@@ -187,6 +187,7 @@ class RealtimeExecutor(Lifecycle):
             snapshot_every=max(1, round(self.cfg.servo_hz / self.cfg.snapshot_hz)),
             cpu=None if cpu is None else cpu % n_cpu,
             fifo_priority=self.cfg.servo_fifo_priority,
+            spin_s=self.cfg.servo_spin_s,
             parent_pid=os.getpid(),
         )
         try:

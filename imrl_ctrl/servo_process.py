@@ -67,6 +67,7 @@ class ServoSpec:
     snapshot_every: int
     cpu: int | None
     fifo_priority: int
+    spin_s: float = 0.0003  # the clock sleeps, then busy-waits the last spin_s before each deadline
     parent_pid: int = field(default_factory=os.getppid)
 
 
@@ -255,9 +256,9 @@ class _Servo:
         w = self.world
         self.epoch = time.monotonic()
         self.clock = (
-            RealtimeSimClock(w, epoch=self.epoch)
+            RealtimeSimClock(w, epoch=self.epoch, spin_s=self.spec.spin_s)
             if w is not None
-            else MonotonicClock(epoch=self.epoch, offset=self.offset)
+            else MonotonicClock(spin_s=self.spec.spin_s, epoch=self.epoch, offset=self.offset)
         )
         self.follower.reset(Segment.rest(self.spec.q0, self.clock.now(), self.spec.dt))
 

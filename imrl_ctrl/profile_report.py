@@ -66,7 +66,8 @@ def markdown(profile: dict[str, Any]) -> str:
     lines += ["", "| bare library call | p50 us | p99 us | stage / floor at p50 |", "|---|---|---|---|"]
     for name, s in profile["bare_us"].items():
         ratio = profile["ratios"].get(name)
-        lines.append(f"| {name} | {f(s['p50'])} | {f(s['p99'])} | {'' if ratio is None else f'{ratio:.1f}x'} |")
+        shown = "" if ratio is None or not math.isfinite(ratio) else f"{ratio:.1f}x"
+        lines.append(f"| {name} | {f(s['p50'])} | {f(s['p99'])} | {shown} |")
     return "\n".join(lines) + "\n"
 
 

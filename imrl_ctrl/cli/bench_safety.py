@@ -1,8 +1,10 @@
-"""``imrl-bench-safety``: the per-tick cost of the safety pipeline by stage, against the bare
-library calls measured in the same process.
+"""``imrl-bench-safety``: the cost of the safety pipeline by stage, against the bare library calls
+measured in the same process.
 
-Runs the expert through the full layer on the sim backend (physics time is not counted: only
-the pipeline's own stages), then times bare Ruckig, mink, fcl and MuJoCo-kinematics calls.
+Runs the expert through the full layer on the sim backend on simulated time (physics time is not
+counted: only the pipeline's own stages): ``total`` is the servo tick (sampling the committed
+segment); validation, level IK, Ruckig over the horizon and certification run once per planned
+target ("when they run"). Then times bare Ruckig, mink, fcl and MuJoCo-kinematics calls.
 Prints a table and writes ``bench_safety.json`` and ``bench_safety.png`` to ``--out``.
 
     imrl-bench-safety [--food cereal] [--scoops 2] [--out DIR]

@@ -27,7 +27,7 @@ from imrl_ctrl.clock import SimClock
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RunConfig
 from imrl_ctrl.executor import Executor, Policy, State
 from imrl_ctrl.homing import ReturnHome
-from imrl_ctrl.realtime import RealtimeExecutor
+from imrl_ctrl.realtime import RealtimeExecutor, WorldUnavailableError
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
 from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
@@ -169,7 +169,11 @@ def run_scoops(
             for i in range(cfg.scoops):
                 if ex.state is not State.RUNNING:  # e.g. the layer refused to start from this pose
                     break
-                pos0 = io.particle_positions()
+                try:
+                    pos0 = io.particle_positions()
+                except WorldUnavailableError as err:
+                    ex.fail(str(err))
+                    break
                 outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active
                 io.contact_log.reset()
                 ex.new_segment(seed=cfg.seed * 10_000 + i)
@@ -192,7 +196,11 @@ def run_scoops(
                 if seg.reason != "fault":
                     hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)
                     completed = completed and hold.reason != "fault"
-                pos, vel = io.particle_positions(), io.particle_velocities()
+                try:
+                    pos, vel = io.particle_positions(), io.particle_velocities()
+                except WorldUnavailableError as err:  # the servo process died: no score for this scoop
+                    ex.fail(str(err))
+                    break
                 dish_p, dish_R = io.dish_pose()
                 scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & io.active
                 outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active

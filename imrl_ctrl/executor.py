@@ -87,6 +87,11 @@ class Lifecycle:
             self.telemetry.event(self.now(), "fault", reason=reason)
             self.telemetry.event(self.now(), "state", state=self.state.value)
 
+    def fail(self, reason: str) -> None:
+        """Fault from outside the loops (e.g. the world became unreachable): the robot stopped, FAULTED."""
+        if self.state is State.RUNNING:
+            self._fault(reason)
+
     def _intervention(self, now: float, v: Verdict) -> None:
         outcome = v.outcome.value if v.outcome is not None else ""
         self.telemetry.event(

@@ -52,6 +52,10 @@ SEEN_TIMEOUT_S = 0.02
 STARTUP_TIMEOUT_S = 20.0
 
 
+class WorldUnavailableError(RuntimeError):
+    """The simulated world cannot be reached: the servo process that steps it is gone."""
+
+
 class RealtimeExecutor(Lifecycle):
     """Same interface as ``Executor`` (start, run_until, new_segment, stop). ``backend`` is read once
     here for the start pose; ``make_backend`` (picklable) builds the one the servo process drives.
@@ -142,7 +146,7 @@ class RealtimeExecutor(Lifecycle):
     def call(self, name: str, *args: Any) -> Any:
         """Call the simulated world in the servo process (between scoops); keeps the heartbeat."""
         if self._proc is None or not self._proc.is_alive():
-            raise RuntimeError(f"cannot call {name}: the servo process is not running")
+            raise WorldUnavailableError(f"cannot call {name}: the servo process is not running")
         self._send("call", name, args)
         while True:
             self._beat()
@@ -155,7 +159,8 @@ class RealtimeExecutor(Lifecycle):
                 if kind == "fault" and self._servo_fault is None:
                     self._servo_fault = "servo: " + rest[0]
             elif not self._proc.is_alive():
-                raise RuntimeError(f"cannot call {name}: the servo process died (exit code {self._proc.exitcode})")
+                code = self._proc.exitcode
+                raise WorldUnavailableError(f"cannot call {name}: the servo process died (exit code {code})")
 
     def _beat(self) -> None:
         self.ch.heartbeat.values[0] = self.clock.now()

@@ -90,7 +90,6 @@ class RealtimeExecutor(Lifecycle):
             snapshot=Channel(1, max(snapshot_size, 1)),
             heartbeat=SharedFloats(2),
         )
-        self._snapshot_size = snapshot_size
         self._channels_open = True
         self._max_ticks = int(max_duration_s * config.servo_hz)
         self._proc: Any = None

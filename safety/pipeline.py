@@ -194,7 +194,6 @@ class _Base:
         self.interventions: Counter[str] = Counter()
         self.follower = SegmentFollower(limits, dt)
         self.committed = Segment.rest(np.zeros(6), 0.0, dt)
-        self._previous = self.committed
         self.loaded = False
         self.mode = Mode.HOLD
         self._ids = 0
@@ -206,15 +205,11 @@ class _Base:
         self._loaded_t = -math.inf
         self._pending_loaded = (False, -math.inf)
 
-    @property
-    def mode_code(self) -> int:
-        return int(self.mode)
-
     def _start(self, q: FloatArray, now: float) -> None:
         self._from = np.array(q, dtype=np.float64)
         self._to = self._from.copy()
         self._t_start = now
-        self.committed = self._previous = Segment.rest(q, now, self.dt)
+        self.committed = Segment.rest(q, now, self.dt)
         self.follower.reset(self.committed)
         self.watchdog.reset(now)
         self.mode = Mode.HOLD
@@ -268,7 +263,7 @@ class _Base:
     def committed_to(self, seg: Segment, accepted: bool) -> None:
         """Whether the servo took ``seg`` (a segment that arrived after its switch time is refused)."""
         if accepted:
-            self._previous, self.committed = self.committed, seg
+            self.committed = seg
             loaded, t = self._pending_loaded
             if t >= self._loaded_t:
                 self.loaded, self._loaded_t = self.loaded or loaded, t

@@ -14,22 +14,23 @@ torch.set_num_threads(1)
 
 
 def test_single_gaussian_nll_by_hand() -> None:
-    # N(x; mu = (1, -1), sigma = (0.5, 2)) at x = (2, 0):
-    # log p = -0.5 * ((1 / 0.5)^2 + (1 / 2)^2) - log(0.5 * 2) - log(2 pi) = -2.125 - log(2 pi)
-    mix = Mixture(logits=torch.zeros(1, 1), means=torch.tensor([[[1.0, -1.0]]]), stds=torch.tensor([[[0.5, 2.0]]]))
-    expected = 2.125 + math.log(2 * math.pi)
+    # N(x; mu = (1, -1), sigma = (0.5, 4)) at x = (2, 0):
+    # log p = -0.5 * ((1 / 0.5)^2 + (1 / 4)^2) - log(0.5 * 4) - log(2 pi) = -2.03125 - log 2 - log(2 pi)
+    # (the sigmas' product is not 1, so the log sigma term counts)
+    mix = Mixture(logits=torch.zeros(1, 1), means=torch.tensor([[[1.0, -1.0]]]), stds=torch.tensor([[[0.5, 4.0]]]))
+    expected = 2.03125 + math.log(2.0) + math.log(2 * math.pi)
     assert float(nll(mix, torch.tensor([[2.0, 0.0]]))) == pytest.approx(expected, rel=1e-6)
 
 
 def test_two_mode_mixture_nll_by_hand() -> None:
-    # weights 0.25 / 0.75 (logits 0, log 3), unit stds, means -1 and +2 in 1-D, at x = 0:
-    # p = 0.25 N(0; -1, 1) + 0.75 N(0; 2, 1) = (0.25 e^-0.5 + 0.75 e^-2) / sqrt(2 pi)
+    # weights 0.25 / 0.75 (logits 0, log 3), stds 0.5 and 2, means -1 and +2 in 1-D, at x = 0:
+    # p = 0.25 N(0; -1, 0.5) + 0.75 N(0; 2, 2) = (0.25 e^-2 / 0.5 + 0.75 e^-0.5 / 2) / sqrt(2 pi)
     mix = Mixture(
         logits=torch.tensor([[0.0, math.log(3.0)]]),
         means=torch.tensor([[[-1.0], [2.0]]]),
-        stds=torch.ones(1, 2, 1),
+        stds=torch.tensor([[[0.5], [2.0]]]),
     )
-    p = (0.25 * math.exp(-0.5) + 0.75 * math.exp(-2.0)) / math.sqrt(2 * math.pi)
+    p = (0.25 * math.exp(-2.0) / 0.5 + 0.75 * math.exp(-0.5) / 2.0) / math.sqrt(2 * math.pi)
     assert float(nll(mix, torch.tensor([[0.0]]))) == pytest.approx(-math.log(p), rel=1e-6)
     # the deterministic action is the mean of the most likely mode, not the mixture's mean
     torch.testing.assert_close(mix.mode(), torch.tensor([[2.0]]))

@@ -40,7 +40,7 @@ def test_tool0_matches_independent_ur3e_fk_on_500_configs(model: mujoco.MjModel)
         T = np.asarray(ur3e.forward_kinematics(*q))
         worst_pos = max(worst_pos, float(np.linalg.norm(data.site_xpos[site] - T[:3, 3])))
         worst_rot = max(worst_rot, float(np.abs(data.site_xmat[site].reshape(3, 3) - T[:3, :3]).max()))
-    assert worst_pos < 1e-4  # the issue's bound: 0.1 mm
+    assert worst_pos < 1e-12  # what the README claims (measured 3.7e-16 m); the first issue asked 1e-4
     assert worst_rot < 1e-6
 
 

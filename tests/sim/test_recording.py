@@ -157,7 +157,7 @@ def test_rewards_dones_and_filter_keys(recorded: Recorded) -> None:
     with h5py.File(recorded.path, "r") as f:
         g = f["data/demo_0"]
         success = bool(g.attrs["success"])
-        assert g.attrs["outcome"] == ("success" if success else g.attrs["outcome"])
+        assert success == (g.attrs["outcome"] == "success")  # the flag and the scoop table agree
         rewards, dones = g["rewards"][()], g["dones"][()]
         assert dones[-1] == 1 and dones[:-1].sum() == 0
         assert rewards[-1] == float(success) and rewards[:-1].sum() == 0
@@ -174,13 +174,21 @@ def test_recording_again_is_refused(recorded: Recorded, capsys: pytest.CaptureFi
     assert recorded.path.read_bytes() == before
 
 
-def test_fullness_from_the_particles_is_the_scene_label() -> None:
-    w = World(SceneSpec(load_bowl("white_circular"), load_food("cereal"), 0.4, 0, SimConfig()))
-    w.settle(0.2)
-    a = w.active
-    assert fullness_of(w.particle_positions()[a], w.particles.radii_m[a], w.bowl, w.bowl_origin_m) == pytest.approx(
-        scene_labels(w).fullness
-    )
+def test_fullness_label_grows_with_the_fill_and_falls_when_food_is_taken_out() -> None:
+    """The scene's fullness label against what it must mean, not against the function it calls: a
+    fuller bowl reads fuller, and taking the top half of the food out lowers it."""
+    labels = []
+    for fill in (0.2, 0.6):
+        w = World(SceneSpec(load_bowl("white_circular"), load_food("cereal"), fill, 0, SimConfig()))
+        w.settle(0.2)
+        labels.append(scene_labels(w).fullness)
+    assert 0.0 < labels[0] < labels[1] < 1.0, labels
+    z = w.particle_positions()[:, 2]
+    w.remove_particles(z > np.median(z))
+    after = scene_labels(w).fullness
+    assert after < labels[1] - 0.05, (labels, after)
+    a = w.active  # what a SimPrivileged holds gives the same number as the World
+    assert fullness_of(w.particle_positions()[a], w.particles.radii_m[a], w.bowl, w.bowl_origin_m) == after
 
 
 def test_imrl_run_records_its_scoops(tmp_path: Path) -> None:

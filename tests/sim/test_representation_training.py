@@ -12,7 +12,7 @@ from safetensors.torch import load_file
 
 from imrl_ctrl.cli.fig3 import main as fig3_main
 from imrl_ctrl.cli.train import main as train_main
-from policies.train import load_trained
+from policies.train import build_model, load_trained
 
 pytestmark = pytest.mark.sim
 torch.set_num_threads(1)
@@ -52,14 +52,22 @@ def test_smoke_trains_every_term_and_reports_heldout_metrics(smoke_run: Path) ->
     assert files == ["checkpoint.json", "model.safetensors", "optimizer.safetensors"]
 
 
-def test_checkpoint_loads_with_identical_outputs(smoke_run: Path) -> None:
-    a, cfg, _ = load_trained(smoke_run / "checkpoints" / "last")
-    b, _, _ = load_trained(smoke_run / "checkpoints" / "last")
+def test_checkpoint_loads_the_trained_weights(smoke_run: Path) -> None:
+    """The loaded model holds exactly the tensors the training wrote (not a fresh initialization),
+    and its outputs differ from an untrained model's of the same architecture."""
+    folder = smoke_run / "checkpoints" / "last"
+    a, cfg, doc = load_trained(folder)
+    saved = load_file(str(folder / "model.safetensors"))
+    state = a.state_dict()
+    assert saved and set(saved) <= set(state)
+    for k, v in saved.items():
+        assert torch.equal(state[k].to(v.dtype), v), k
+    fresh = build_model(cfg, len(doc["config"]["foods"]), architecture_only=True).eval()
     x = torch.rand(2, 3, cfg.encoder.input_size_px, cfg.encoder.input_size_px)
     with torch.no_grad():
-        za, zb = a.represent(x, torch.zeros(2, 2)), b.represent(x, torch.zeros(2, 2))
-    assert torch.equal(za, zb)
+        za, zf = a.represent(x, torch.zeros(2, 2)), fresh.represent(x, torch.zeros(2, 2))
     assert za.shape == (2, a.z_dim)
+    assert not torch.allclose(za, zf)
 
 
 def test_resume_continues_exactly_as_an_uninterrupted_run(smoke_run: Path, tmp_path: Path) -> None:

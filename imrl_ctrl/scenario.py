@@ -22,8 +22,8 @@ the next entry; a ``silence_s`` entry outputs nothing for that long, then the pr
 resumes. Optional keys this project adds: a target's ``age_s`` (its observation is that much
 older than now: a stale target), ``policy: expert`` (the scripted demonstrator scoops instead of
 a replay; ``targets`` may then be empty), ``safety`` (a safety config name or path), ``seed``,
-and ``expect`` (``final_state`` and ``interventions`` at least per stage: a regression the
-report checks as well). Fault kinds: ``protective_stop``, ``servo_overrun`` (the servo loop
+and ``expect`` (``final_state``, ``interventions`` at least per stage, ``max_commands`` at most:
+a regression the report checks as well). Fault kinds: ``protective_stop``, ``servo_overrun`` (the servo loop
 stalls ``duration_s``), ``backend_error`` (the backend's next command raises). A fault fires at
 the first servo command at or after its time, one fault per command.
 """
@@ -98,6 +98,7 @@ class FaultEntry(_Strict):
 class Expectation(_Strict):
     final_state: Literal["RUNNING", "STOPPED", "FAULTED"] | None = None
     interventions: dict[str, int] = Field(default_factory=dict, description="at least this many per stage")
+    max_commands: int | None = Field(default=None, ge=0, description="at most this many servo commands sent")
 
     @model_validator(mode="after")
     def _stages(self) -> Self:
@@ -414,6 +415,8 @@ def _evaluate(
     expectations: list[str] = []
     if sc.expect.final_state is not None and ex.state.value != sc.expect.final_state:
         expectations.append(f"expected final state {sc.expect.final_state}, got {ex.state.value}")
+    if sc.expect.max_commands is not None and tel.ticks > sc.expect.max_commands:
+        expectations.append(f"expected at most {sc.expect.max_commands} servo commands, got {tel.ticks}")
     for stage, n in sc.expect.interventions.items():
         got = pipeline.interventions.get(stage, 0)
         if got < n:

@@ -114,3 +114,13 @@ def test_cli_exit_codes_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main([str(ok), str(bad)]) == 2
     assert "line 4" in capsys.readouterr().err
     assert main([str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_an_expectation_on_the_commands_sent_can_fail() -> None:
+    """``expect.max_commands`` (issue_example_verbatim: nothing commanded) is checked: a scenario that
+    does command the robot fails it, and the same scenario without it passes."""
+    sc = load_scenario(Path(__file__).parent / "scenarios" / "hold_home.yaml")
+    assert run_scenario(sc, "hold_home").ok
+    strict = sc.model_copy(update={"expect": sc.expect.model_copy(update={"max_commands": 0})})
+    rep = run_scenario(strict, "hold_home")
+    assert not rep.ok and any("at most 0 servo commands" in e for e in rep.expectations), rep.expectations

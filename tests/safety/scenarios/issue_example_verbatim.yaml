@@ -13,3 +13,6 @@ targets:                        # what the policy outputs, replayed at these tim
 faults:                         # optional
   - {t: 3.0, kind: protective_stop}
   - {t: 4.0, kind: servo_overrun, duration_s: 0.02}
+expect:
+  final_state: FAULTED
+  max_commands: 0

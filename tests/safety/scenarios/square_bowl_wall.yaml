@@ -6,3 +6,6 @@ duration_s: 2.5
 targets:
   - {t: 0.0, q: [0.744, -1.209, 1.689, 1.541, 0.904, -0.664]}
   - {t: 0.2, q: [1.304, -0.928, 1.457, 1.011, 1.048, 0.063]}
+expect:
+  final_state: STOPPED
+  interventions: {certify: 1}

@@ -87,6 +87,19 @@ class Lifecycle:
             self.telemetry.event(self.now(), "fault", reason=reason)
             self.telemetry.event(self.now(), "state", state=self.state.value)
 
+    def _ended(
+        self, reason: str | None, done: Callable[[JointTarget | None], bool], now: float, t_end: float
+    ) -> SegmentResult | None:
+        """How a ``run_until`` iteration ends it: a fault (``reason``), done, the timeout, or None."""
+        if reason is not None:
+            self._fault(reason)
+            return SegmentResult("fault", now, self._last_target)
+        if done(self._last_target):
+            return SegmentResult("done", now, self._last_target)
+        if now >= t_end:
+            return SegmentResult("timeout", now, self._last_target)
+        return None
+
     def fail(self, reason: str) -> None:
         """Fault from outside the loops (e.g. the world became unreachable): the robot stopped, FAULTED."""
         if self.state is State.RUNNING:
@@ -212,15 +225,10 @@ class Executor(Lifecycle):
                     return SegmentResult("fault", now, self._last_target)
                 dt_policy = time.perf_counter() - t0
             reason = self._servo_tick(tick.scheduled, tick.actual, tick.lateness, dt_policy, dt_wait)
-            if reason is None and (r := self.pipeline.watchdog.deadlines(loop.consecutive_late)) is not None:
-                reason = r
-            if reason is not None:
-                self._fault(reason)
-                return SegmentResult("fault", now, self._last_target)
-            if done(self._last_target):
-                return SegmentResult("done", now, self._last_target)
-            if now >= t_end:
-                return SegmentResult("timeout", now, self._last_target)
+            if reason is None:
+                reason = self.pipeline.watchdog.deadlines(loop.consecutive_late)
+            if (end := self._ended(reason, done, now, t_end)) is not None:
+                return end
 
     def _servo_tick(
         self, scheduled: float, now: float, lateness: float, dt_policy: float, dt_wait: float

@@ -377,13 +377,8 @@ class RealtimeExecutor(Lifecycle):
                     self._policy_step(now)
                 except StepError as err:
                     reason = str(err)
-            if reason is not None:
-                self._fault(reason)
-                return SegmentResult("fault", now, self._last_target)
-            if done(self._last_target):
-                return SegmentResult("done", now, self._last_target)
-            if now >= t_end:
-                return SegmentResult("timeout", now, self._last_target)
+            if (end := self._ended(reason, done, now, t_end)) is not None:
+                return end
 
     def _silence(self, now: float) -> str | None:
         """The policy silence watchdog: holding is the committed segment's own stop; stop faults."""

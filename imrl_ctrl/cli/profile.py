@@ -16,7 +16,6 @@ collide/distance, mj_kinematics) in the same process as the floors. Writes ``pro
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import multiprocessing as mp
 import sys
@@ -25,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from imrl_ctrl.cli import output_folder
 from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_run, load_safety_choice
 
 SERVO_BUDGET_US = 100.0
@@ -104,11 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"imrl-profile: error: {err}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / datetime.datetime.now().strftime("profile-%Y%m%d-%H%M%S")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        print(f"imrl-profile: error: cannot create output folder {out}: {err.strerror}", file=sys.stderr)
+    out = output_folder("imrl-profile", args.out, "profile")
+    if out is None:
         return 2
     return _run(args, cfg, bowl, food, robot, policy, desc, out)
 

@@ -8,12 +8,12 @@ imrl-run --backend sim [--policy bundled|expert|PATH] [--sample] [--bowl NAME|PA
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from imrl_ctrl.cli import output_folder
 from imrl_ctrl.config import (
     ConfigError,
     RunConfig,
@@ -112,11 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, UsageError, RecordingError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / datetime.datetime.now().strftime("run-%Y%m%d-%H%M%S")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        print(f"imrl-run: error: cannot create output folder {out}: {err.strerror}", file=sys.stderr)
+    out = output_folder("imrl-run", args.out, "run")
+    if out is None:
         return 2
     default = " (the default; --policy expert runs the scripted demonstrator)" if cfg.policy == "bundled" else ""
     print(f"imrl-run: backend {cfg.backend}, policy {policy_desc}{default}")

@@ -157,3 +157,21 @@ def test_dead_policy_process_makes_the_servo_stop_and_exit() -> None:
     if alive:
         os.kill(pid, signal.SIGKILL)
     assert not alive, "the servo process outlived its policy process"
+
+
+def test_imrl_profile_writes_its_distributions_and_plots(tmp_path: Path) -> None:
+    from imrl_ctrl.cli.profile import main as profile_main
+
+    assert profile_main(["--backend", "ur"]) == 2  # no RTDE backend yet: a usage error, said so
+    out = tmp_path / "prof"
+    assert profile_main(["--food", "none", "--duration", "3", "--out", str(out)]) == 0
+    prof = json.loads((out / "profile.json").read_text())
+    for key in ("servo_tick_us", "lateness_ms", "certify_ms", "reaction_ms", "act_ms"):
+        s = prof[key]
+        assert s["n"] > 0 and s["p50"] <= s["p99"] <= s["p999"] <= s["max"], (key, s)
+    assert prof["ticks"] > 1000 and prof["backend"] == "sim" and prof["stress"] == 0
+    assert 0.0 <= prof["missed_deadline_fraction"] < 1.0 and prof["safety"] == "default"
+    assert {"ruckig calculate + sample", "fcl_collide", "mj_kinematics"} <= set(prof["bare_us"])
+    assert "| servo tick lateness |" in (out / "profile.md").read_text()
+    for png in ("latency.png", "timeline.png"):
+        assert (out / png).stat().st_size > 10_000

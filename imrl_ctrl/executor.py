@@ -10,6 +10,7 @@ two loops in two processes on the wall clock.
 
 from __future__ import annotations
 
+import abc
 import enum
 import time
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from imrl_ctrl.clock import Clock
 from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.telemetry import Telemetry
-from imrl_ctrl.types import JointTarget, ObservationSource, Policy, Setpoint, frozen_array
+from imrl_ctrl.types import JointTarget, ObservationSource, Policy, RobotState, Setpoint, frozen_array
 from safety.pipeline import Outcome, Pipeline, Plan, Verdict
 
 
@@ -59,9 +60,9 @@ def guarded(what: str, fn: Callable[[], object]) -> object:
         raise StepError(raised(what, err)) from err
 
 
-class Lifecycle:
-    """What both executors share: the state machine, fault handling and the bookkeeping of the
-    verdicts of each new target."""
+class Lifecycle(abc.ABC):
+    """What both executors share: the state machine, fault handling, the start and the bookkeeping
+    of the verdicts of each new target. A subclass says what its clock and its stop are."""
 
     def __init__(self, policy: Policy, observer: ObservationSource, pipeline: Pipeline, telemetry: Telemetry) -> None:
         self.policy, self.observer, self.pipeline, self.telemetry = policy, observer, pipeline, telemetry
@@ -72,11 +73,26 @@ class Lifecycle:
         self.inference_s: list[float] = []
         self._last_target: JointTarget | None = None
 
-    def now(self) -> float:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def now(self) -> float: ...
 
-    def _stop_robot(self, reason: str) -> None:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _stop_robot(self, reason: str) -> None: ...
+
+    def _begin(self, backend: Backend) -> tuple[RobotState, float] | None:
+        """IDLE -> RUNNING from the robot's measured state; None (FAULTED, nothing commanded) when the
+        layer cannot certify any motion from there."""
+        if self.state is not State.IDLE:
+            raise RuntimeError(f"executor can only start from IDLE, it is {self.state.value}")
+        st = backend.read_state()
+        now = self.now()
+        verdict = self.pipeline.reset(np.asarray(st.q), now)
+        self.state = State.RUNNING
+        if not verdict.ok:
+            self._intervention(now, verdict)
+            self._fault(verdict.reason)
+            return None
+        return st, now
 
     def _fault(self, reason: str) -> None:
         self.fault = reason
@@ -153,17 +169,11 @@ class Executor(Lifecycle):
 
     # --- lifecycle ---------------------------------------------------------------------------
     def start(self) -> None:
-        if self.state is not State.IDLE:
-            raise RuntimeError(f"executor can only start from IDLE, it is {self.state.value}")
-        st = self.backend.read_state()
-        now = self.clock.now()
-        verdict = self.pipeline.reset(np.asarray(st.q), now)
-        self.loop = RateLoop(self.clock, self.servo_period_s, t0=now)
-        self.state = State.RUNNING
-        if not verdict.ok:  # the layer cannot certify any motion from here: do not start
-            self._intervention(now, verdict)
-            self._fault(verdict.reason)
+        self.loop = RateLoop(self.clock, self.servo_period_s, t0=self.clock.now())
+        begun = self._begin(self.backend)
+        if begun is None:
             return
+        _, now = begun
         self._next_policy_t = now
         self.telemetry.event(now, "state", state=self.state.value)
 

@@ -165,18 +165,10 @@ class RealtimeExecutor(Lifecycle):
         self.ch.heartbeat.values[0] = self.clock.now()
 
     def start(self) -> None:
-        if self.state is not State.IDLE:
-            raise RuntimeError(f"executor can only start from IDLE, it is {self.state.value}")
-        st = self.backend.read_state()
-        now = self.clock.now()
-        verdict = self.pipeline.reset(np.asarray(st.q), now)
-        self.state = State.RUNNING
-        if not verdict.ok:
-            self._intervention(now, verdict)
-            self.fault = verdict.reason
-            self.state = State.FAULTED
-            self.telemetry.event(now, "fault", reason=verdict.reason)
+        begun = self._begin(self.backend)
+        if begun is None:  # nothing started: the servo process never runs
             return
+        st, now = begun
         cpu = self.cfg.servo_cpu
         n_cpu = os.cpu_count() or 1
         spec = ServoSpec(

@@ -23,6 +23,7 @@ tracking filter planned the same way, and the last-line check: the baseline.
 
 from __future__ import annotations
 
+import abc
 import enum
 import math
 import time
@@ -173,7 +174,7 @@ def default_horizon_s(hold_period_s: float, wd: Watchdog) -> float:
     return max(hold_period_s, min(2.0 * hold_period_s, wd.hold_after_s))
 
 
-class _Base:
+class _Base(abc.ABC):
     """What both layers share: validation, the first-order hold reference, the committed segment
     and its follower, the silence watchdog (the full layer only), and the servo-tick ``step``."""
 
@@ -241,8 +242,9 @@ class _Base:
         self._pending_loaded = (loaded, t_s - self.dt)
         return State(c.q[i].copy(), c.dq[i].copy(), c.ddq[i].copy()), int(c.mode[i]), loaded
 
+    @abc.abstractmethod
     def plan(self, q: object, t_obs: float, now: float, switch_t: float | None = None) -> Plan:
-        raise NotImplementedError
+        """Validate a target and build the segment toward it that takes over at ``switch_t``."""
 
     def _new_id(self) -> int:
         self._ids += 1

@@ -237,8 +237,18 @@ class CarryConfig(_Strict):
 
 
 class MarginsConfig(_Strict):
-    spoon_m: float = Field(default=0.001, ge=0.0, le=0.02)
-    arm_m: float = Field(default=0.02, ge=0.0, le=0.1)
+    spoon_m: float = Field(default=0.001, ge=0.0, le=0.02, description="the measured spoon keeps this [m]")
+    arm_m: float = Field(default=0.02, ge=0.0, le=0.1, description="the measured arm links keep this [m]")
+    tracking_envelope_m: float = Field(
+        default=0.0015,
+        ge=0.0,
+        le=0.02,
+        description="how far the measured robot may stray from its setpoints [m]: certified on top of the margins",
+    )
+
+    def certified_m(self) -> tuple[float, float]:
+        """(spoon, arm) clearances the layer certifies on the setpoints: margin plus tracking envelope [m]."""
+        return self.spoon_m + self.tracking_envelope_m, self.arm_m + self.tracking_envelope_m
 
 
 class LevelIKConfig(_Strict):

@@ -28,6 +28,7 @@ import enum
 import math
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -40,7 +41,7 @@ from safety.kinematics import Kinematics
 from safety.level_ik import LevelSpoonIK
 from safety.limits import CartesianLimits, JointLimits
 from safety.segment import Mode, Segment, SegmentFollower
-from safety.timing import State, TimeParameterizer, TimingError
+from safety.timing import BrakingTrajectory, State, TimeParameterizer, TimingError
 from safety.tracking import TrackingFilter
 from safety.watchdog import Action, Watchdog
 
@@ -409,7 +410,10 @@ class SafetyPipeline(_Base):
         max_samples: int,
         horizon_s: float | None = None,
         checkpoint_s: float = 0.02,
+        stop_model: Callable[[State], BrakingTrajectory] | None = None,
     ) -> None:
+        """``stop_model``: the stop from a state that certification checks; default (and the only
+        safe choice) the jerk-limited stop the segment commits. Mutation tests replace it."""
         horizon = horizon_s or default_horizon_s(hold_period_s, watchdog)
         super().__init__(limits, servo_dt_s, hold_period_s, max_target_age_s, horizon, watchdog)
         self.cart, self.kin, self.collision, self.level_ik = cartesian, kinematics, collision, level_ik
@@ -419,7 +423,7 @@ class SafetyPipeline(_Base):
             cartesian,
             kinematics,
             collision,
-            self.timing.braking_trajectory,
+            stop_model or self.timing.braking_trajectory,
             sample_spacing_m=sample_spacing_m,
             max_samples=max_samples,
         )

@@ -32,6 +32,12 @@ margins:
   # spoon, but never touches it (the expert plans 6 mm; with 2 mm it lost jello scoops near the floor)
   spoon_m: 0.001
   arm_m: 0.02                       # arm links to bowl and table (Polymetis uses 0.05 m in free space)
+  # The margins above are what the MEASURED robot keeps (the oracle of imrl-safety-check checks them
+  # on MuJoCo's state). The setpoints are certified with the margins plus this envelope: how far any
+  # point of the simulated UR3e strayed from where its setpoints put it, 1.3 mm at most over the
+  # scenario suite (tracking_envelope in imrl-safety-check --json; 4 mm only while the servo loop
+  # stalls). Measure it again for another robot or backend.
+  tracking_envelope_m: 0.0015
 level_ik:
   solver: daqp                      # DESIGN: 10x faster than osqp and exact; osqp selectable
   # levelled targets aim this far below the bound: the joint-space path between two targets

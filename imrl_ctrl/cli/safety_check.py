@@ -1,8 +1,11 @@
-"""``imrl-safety-check SCENARIO.yaml ... [--json PATH] [--plots DIR]``: run safety scenarios through the full
-executor on the sim backend and check the invariants.
+"""``imrl-safety-check SCENARIO.yaml ... [--json PATH] [--plots DIR] [--mutants]``: run safety
+scenarios through the full executor on the sim backend, judged by the oracle (the measured robot).
 
-Exit 0 when every invariant held in every scenario, 1 when any was violated, 2 for a bad
-scenario file (its line and the reason).
+``--mutants``: then run deliberately broken layers (``imrl_ctrl/scenario/mutants.py``) against the
+same scenarios and report each as killed (by which scenario) or survived.
+
+Exit 0 when every invariant held in every scenario (and, with ``--mutants``, every mutant was
+killed), 1 otherwise, 2 for a bad scenario file (its line and the reason).
 """
 
 from __future__ import annotations
@@ -14,8 +17,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from imrl_ctrl.cli.safety_plot import plot_report
 from imrl_ctrl.config import ConfigError
-from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, plot_report, run_scenario
+from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, run_scenario
+from imrl_ctrl.scenario.mutants import MUTANTS, hunt
 from imrl_ctrl.sim.foods import SceneError
 
 
@@ -27,6 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenarios", nargs="+", type=Path, help="scenario files (.yaml), or folders of them")
     p.add_argument("--json", type=Path, help="also write the full report here")
     p.add_argument("--plots", type=Path, help="write one PNG per scenario here (setpoints, stops, interventions)")
+    p.add_argument(
+        "--mutants",
+        action="store_true",
+        help="also run the mutants (broken layers) against the scenarios: each must be killed",
+    )
     return p
 
 
@@ -56,7 +66,14 @@ def print_report(rep: ScenarioReport, wall_s: float) -> None:
         print(f"       fault: {rep.fault}")
     for inv in rep.invariants:
         flag = "ok " if inv.ok else "VIOLATED"
-        print(f"       {flag:8s} {inv.name:45s} worst {_fmt(inv.worst):>10s}  limit {_fmt(inv.limit)}")
+        print(f"       {flag:8s} {inv.name:62s} worst {_fmt(inv.worst):>10s}  limit {_fmt(inv.limit)}")
+    cmd, meas = rep.commanded, rep.measured
+    if cmd:
+        print(
+            f"       clearance commanded (layer's model) spoon {_fmt(cmd['spoon_clearance_m'])} m, arm "
+            f"{_fmt(cmd['arm_clearance_m'])} m; measured (oracle) spoon {meas['spoon_clearance_m']} m, "
+            f"arm {meas['arm_clearance_m']} m; tracking envelope spoon {_fmt(rep.tracking['spoon_m'])} m"
+        )
     if rep.interventions:
         print("       interventions: " + ", ".join(f"{k} {v}" for k, v in sorted(rep.interventions.items())))
     fired = {k: v for k, v in rep.watchdog.items() if v}
@@ -71,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         files = _files(args.scenarios)
         scenarios: list[tuple[Path, Scenario]] = [(f, load_scenario(f)) for f in files]
+        scenarios_by_path = [(str(f), sc) for f, sc in scenarios]
     except ConfigError as err:
         print(f"imrl-safety-check: {err}", file=sys.stderr)
         return 2
@@ -96,11 +114,31 @@ def main(argv: list[str] | None = None) -> int:
             _write_json(args.json, reports, failed)
     total = time.perf_counter() - t_all
     print(f"{len(scenarios) - failed}/{len(scenarios)} scenarios held every invariant ({total:.0f} s)")
-    return 1 if failed else 0
+    mutants: list[dict[str, Any]] = []
+    if args.mutants:
+        passed = {r["name"] for r in reports if r["ok"]}
+        for i, m in enumerate(MUTANTS, 1):
+            t0 = time.perf_counter()
+            res = hunt(m, scenarios_by_path, passed)
+            mutants.append(res.as_dict())
+            mark = "KILLED  " if res.killed else "SURVIVED"
+            by = f"by {res.killed_by}: {'; '.join(res.why)}" if res.killed else f"({res.scenarios_run} scenarios)"
+            print(f"[{mark}] ({i}/{len(MUTANTS)}) {m.name} {by}  [{time.perf_counter() - t0:.0f} s]", flush=True)
+            if args.json:
+                _write_json(args.json, reports, failed, mutants)
+        killed = sum(r["killed"] for r in mutants)
+        print(f"{killed}/{len(mutants)} mutants killed")
+    survived = len(mutants) - sum(r["killed"] for r in mutants)
+    return 1 if failed or survived else 0
 
 
-def _write_json(path: Path, reports: list[dict[str, Any]], failed: int) -> None:
+def _write_json(
+    path: Path, reports: list[dict[str, Any]], failed: int, mutants: list[dict[str, Any]] | None = None
+) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps({"scenarios": reports, "failed": failed}, indent=2, default=str))
+    data: dict[str, Any] = {"scenarios": reports, "failed": failed}
+    if mutants is not None:
+        data["mutants"] = mutants
+    tmp.write_text(json.dumps(data, indent=2, default=str))
     tmp.replace(path)

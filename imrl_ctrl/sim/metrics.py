@@ -28,17 +28,15 @@ from imrl_ctrl.sim.robot import SPOON_DISH_MAX_M, SPOON_DISH_MIN_M
 RESTING_SPEED_M_S = 0.05
 
 
-def in_spoon(
+def in_dish(
     positions_m: NDArray[np.float64],
-    velocities_m_s: NDArray[np.float64],
     radii_m: NDArray[np.float64],
     dish_pos_m: NDArray[np.float64],
     dish_rot: NDArray[np.float64],
 ) -> NDArray[np.bool_]:
-    """Particles resting in the dish. positions/velocities (N, 3) world [m, m/s], radii (N,) [m];
-    dish frame at dish_pos_m (3,) with rotation dish_rot (3, 3). A particle counts when its centre
-    lies over the dish floor (within half a radius of the walls), no higher than two
-    diameters over the floor (heaped food counts), and it is resting."""
+    """Particles whose centre lies over the dish floor (within half a radius of the walls), no
+    higher than two diameters over the floor (heaped food counts). positions (N, 3) world [m],
+    radii (N,) [m]; dish frame at dish_pos_m (3,) with rotation dish_rot (3, 3)."""
     local = (positions_m - dish_pos_m) @ dish_rot
     r = radii_m
     lo, hi = SPOON_DISH_MIN_M, SPOON_DISH_MAX_M
@@ -49,8 +47,20 @@ def in_spoon(
         & (local[:, 2] <= hi[2] + 0.5 * r)
     )
     height = (local[:, 0] >= lo[0] - 0.5 * r) & (local[:, 0] <= lo[0] + 4.0 * r)
+    return np.asarray(over & height)
+
+
+def in_spoon(
+    positions_m: NDArray[np.float64],
+    velocities_m_s: NDArray[np.float64],
+    radii_m: NDArray[np.float64],
+    dish_pos_m: NDArray[np.float64],
+    dish_rot: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Particles resting in the dish: ``in_dish`` and slower than ``RESTING_SPEED_M_S`` (the spoon
+    is held still when this is read). velocities (N, 3) world [m/s]."""
     resting = np.linalg.norm(velocities_m_s, axis=1) < RESTING_SPEED_M_S
-    return over & height & resting
+    return in_dish(positions_m, radii_m, dish_pos_m, dish_rot) & resting
 
 
 def in_bowl(

@@ -7,19 +7,20 @@ two agree to < 0.1 mm over 500 random configurations.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from ur_analytic_ik import ur3e
 
 from imrl_ctrl.types import JOINT_NAMES
-from safety.collision import ARM_GEOMS as SAFETY_ARM_GEOMS
 
 N_JOINTS = 6
-ARM_GEOMS = frozenset(SAFETY_ARM_GEOMS)  # one list: the safety layer checks the same link geoms
-SPOON_GEOMS = frozenset(
-    {"spoon_mount", "spoon_handle", "spoon_bottom", "spoon_back", "spoon_left", "spoon_right", "spoon_lip"}
-)
+ROBOT_MJCF = Path(__file__).resolve().parents[1] / "assets" / "ur3e.xml"
+#: the robot's root body and the spoon's root body in the MJCF
+ROBOT_ROOT_BODY = "base"
+SPOON_ROOT_BODY = "spoon"
 #: the dish is bent up from the handle by this angle about tool0 y (see assets/ur3e.xml) [rad]
 DISH_BEND_RAD = np.deg2rad(50.0)
 #: inside of the dish in the dish frame (body ``spoon_dish``): bottom surface at x = 0, walls to
@@ -28,6 +29,44 @@ SPOON_DISH_MIN_M = np.array([0.0, -0.015, 0.0])
 SPOON_DISH_MAX_M = np.array([0.0075, 0.015, 0.043])
 #: dish inner volume [m^3] (43 x 30 x 7 mm: about 9 ml)
 SPOON_VOLUME_M3 = 0.043 * 0.030 * 0.007
+
+
+def _subtree(model: mujoco.MjModel, root: int) -> set[int]:
+    """Body ids of ``root`` and every body below it."""
+    out = {root}
+    for b in range(root + 1, model.nbody):  # MuJoCo numbers a parent before its children
+        if int(model.body_parentid[b]) in out:
+            out.add(b)
+    return out
+
+
+def _moved_by_a_joint(model: mujoco.MjModel, body: int) -> bool:
+    """Some joint on the chain from the world to ``body`` moves it."""
+    while body > 0:
+        if int(model.body_jntnum[body]) > 0:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def robot_geoms(model: mujoco.MjModel) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The robot's geoms read from the MJCF body tree, not from a list: (spoon, arm).
+
+    spoon: every geom of the spoon's body and the bodies below it; arm: every other geom of the
+    robot's bodies that a joint moves (the base, fixed on the table, is not an arm link).
+    """
+    robot = _subtree(model, model.body(ROBOT_ROOT_BODY).id)
+    spoon = _subtree(model, model.body(SPOON_ROOT_BODY).id)
+    names = [(model.geom(g).name or f"geom_{g}", int(model.geom_bodyid[g])) for g in range(model.ngeom)]
+    spoon_g = tuple(n for n, b in names if b in spoon)
+    arm_g = tuple(n for n, b in names if b in robot and b not in spoon and _moved_by_a_joint(model, b))
+    return spoon_g, arm_g
+
+
+SPOON_GEOMS_T, ARM_GEOMS_T = robot_geoms(mujoco.MjModel.from_xml_path(str(ROBOT_MJCF)))
+SPOON_GEOMS = frozenset(SPOON_GEOMS_T)
+#: the arm link geoms, from the MJCF (the safety layer keeps its own list; a test compares the two)
+ARM_GEOMS = frozenset(ARM_GEOMS_T)
 
 
 def _rot_y(a: float) -> NDArray[np.float64]:

@@ -1,8 +1,10 @@
 """The safety regression suite: every scenario in tests/safety/scenarios runs through the full
-executor with the sim backend, and every invariant (and the scenario's own expectations) holds.
+executor with the sim backend, and every invariant (and the scenario's own expectations) holds,
+judged by the oracle on the measured robot.
 
-Also: the suite covers what the safety-layer issue asks for, and bad scenario files are refused
-with their line and the reason (exit 2 from ``imrl-safety-check``)."""
+Also: the suite covers what the safety-layer issue asks for, every mutant (a deliberately broken
+layer) is killed by the scenario named for it, and bad scenario files are refused with their line
+and the reason (exit 2 from ``imrl-safety-check``)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import pytest
 from imrl_ctrl.cli.safety_check import main
 from imrl_ctrl.config import ConfigError
 from imrl_ctrl.scenario import load_scenario, run_scenario
+from imrl_ctrl.scenario.mutants import MUTANTS, Mutant
 
 SCENARIOS = sorted((Path(__file__).parent / "scenarios").glob("*.yaml"))
 
@@ -50,6 +53,18 @@ def test_scenario_holds_every_invariant(path: Path) -> None:
     broken = [f"{i.name}: worst {i.worst} vs limit {i.limit}" for i in rep.invariants if not i.ok]
     assert rep.ok, f"{rep.name}: {broken + rep.expectations} (fault: {rep.fault})"
     assert rep.invariants, "a report without invariants checks nothing"
+    assert any(i.source == "measured" for i in rep.invariants), "the verdict must rest on the measured robot"
+
+
+@pytest.mark.parametrize("mutant", MUTANTS, ids=[m.name.replace(" ", "_") for m in MUTANTS])
+def test_every_mutant_is_killed_by_its_scenario(mutant: Mutant) -> None:
+    """A broken layer fails the scenario named for it (which the real layer passes, above); the
+    full hunt over every scenario is ``imrl-safety-check tests/safety/scenarios --mutants``."""
+    assert mutant.try_first, f"{mutant.name}: names no scenario to kill it"
+    path = Path(__file__).parent / "scenarios" / f"{mutant.try_first[0]}.yaml"
+    rep = run_scenario(load_scenario(path), str(path), mutation=mutant.mutation)
+    assert not rep.ok, f"{mutant.name} survived {path.stem}: the scenario no longer catches it"
+    assert rep.mutant == mutant.name
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -101,9 +116,13 @@ def test_cli_exit_codes_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
         "no non-finite command",
         "velocity within limits [fraction of limit]",
         "jerk within limits [fraction of limit]",
-        "spoon clearance to bowl and table [m]",
-        "tilt in the carry zone [deg]",
+        "no arm contact with bowl or table [contacts]",
+        "spoon contact force on bowl and table [N]",
+        "measured spoon clearance to bowl and table [m]",
+        "measured arm clearance to bowl and table [m]",
+        "measured tilt of a dish that may carry food, carry zone [deg]",
     }
+    assert rep["scenarios"][0]["measured"]["steps"] > 0 and "tracking_envelope" in rep["scenarios"][0]
     # an expectation that cannot hold makes the run fail: exit 1
     failing = tmp_path / "fails.yaml"
     failing.write_text(GOOD + "expect:\n  final_state: FAULTED\n")

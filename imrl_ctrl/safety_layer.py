@@ -22,7 +22,7 @@ from safety.kinematics import Kinematics
 from safety.level_ik import LevelSpoonIK
 from safety.limits import CartesianLimits, JointLimits
 from safety.pipeline import MinimalPipeline, SafetyPipeline
-from safety.timing import State
+from safety.timing import BrakingTrajectory, State
 from safety.watchdog import Watchdog
 
 ROBOT_MJCF = ASSET_DIR / "ur3e.xml"
@@ -61,12 +61,11 @@ class LayerMutation:
         return cfg.model_copy(update=update)
 
 
-class _StopOnTheSpot:
+class _StopOnTheSpot(BrakingTrajectory):
     """A mutant's stop model: the robot halts at once (so no stop is ever checked)."""
 
-    duration_s = 0.0
-
-    def __init__(self, s: State) -> None:
+    def __init__(self, s: State) -> None:  # no Ruckig trajectory behind it
+        self.duration_s = 0.0
         self._s = State.rest(s.q)
 
     def end(self) -> np.ndarray:

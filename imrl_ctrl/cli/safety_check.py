@@ -17,10 +17,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.cli.safety_plot import plot_report
+from imrl_ctrl.cli.safety_plot import plot_clearances, plot_report
 from imrl_ctrl.config import ConfigError
 from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, run_scenario
 from imrl_ctrl.scenario.mutants import MUTANTS, hunt
+from imrl_ctrl.scenario.runner import judged_config
 from imrl_ctrl.sim.foods import SceneError
 
 
@@ -114,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
             _write_json(args.json, reports, failed)
     total = time.perf_counter() - t_all
     print(f"{len(scenarios) - failed}/{len(scenarios)} scenarios held every invariant ({total:.0f} s)")
+    if args.plots:
+        plot_clearances(reports, judged_config(scenarios[0][1]).margins.spoon_m, args.plots / "clearances.png")
     mutants: list[dict[str, Any]] = []
     if args.mutants:
         passed = {r["name"] for r in reports if r["ok"]}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,6 +44,37 @@ def plot_report(rep: ScenarioReport, path: Path) -> None:
     verdict = "PASS" if rep.ok else "FAIL"
     ax.set_title(f"{rep.name}: {verdict}, final state {rep.final_state} (lines: interventions by stage)", fontsize=10)
     ax.legend(fontsize=7, ncol=4, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_clearances(reports: list[dict[str, Any]], margin_m: float, path: Path) -> None:
+    """A PNG of the suite: per scenario, the smallest spoon clearance on the commanded setpoints
+    (the layer's model) against the measured one (the oracle), with the margin the measured robot
+    must keep. Scenarios whose spoon never came within the oracle's cutoff are left out."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [
+        (r["name"], r["commanded"].get("spoon_clearance_m"), r["measured"]["spoon_clearance_m"])
+        for r in reports
+        if isinstance(r["measured"]["spoon_clearance_m"], float)
+    ]
+    fig, ax = plt.subplots(figsize=(9, 0.32 * max(len(rows), 3) + 1.2))
+    y = np.arange(len(rows))
+    cmd = [float(c) * 1e3 if isinstance(c, float) else np.nan for _, c, _ in rows]
+    meas = [m * 1e3 for _, _, m in rows]
+    ax.barh(y - 0.2, cmd, height=0.4, label="commanded (layer's model)", color="tab:blue")
+    ax.barh(y + 0.2, meas, height=0.4, label="measured (oracle, MuJoCo)", color="tab:orange")
+    ax.axvline(margin_m * 1e3, color="tab:red", lw=1.2, label=f"margin {margin_m * 1e3:g} mm")
+    ax.set_yticks(y, [n for n, _, _ in rows], fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("smallest spoon clearance to bowl and table [mm]")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title("Spoon clearance per scenario: commanded against measured", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

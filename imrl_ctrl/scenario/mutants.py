@@ -32,7 +32,7 @@ class Mutant:
 
 #: the arm link whose capsule is shrunk, and the link left out of the collision model
 SHRUNK_LINK = "wrist_2_geom"
-MISSING_LINK = "forearm_geom"
+MISSING_LINK = "wrist_3_geom"
 #: the carry tilt bound of its mutant [deg]: 90 itself is refused when the limits are built
 CARRY_TILT_MUTANT_DEG = 89.9
 
@@ -56,7 +56,7 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant(LayerMutation("watchdog off", watchdog=False), ("silence_long",)),
     Mutant(
         LayerMutation("one link missing", arm_geoms=tuple(g for g in ARM_GEOMS_T if g != MISSING_LINK)),
-        ("forearm_into_table",),
+        ("wrist_3_into_table",),
     ),
 )
 

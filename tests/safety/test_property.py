@@ -1,8 +1,9 @@
-"""Property: whatever stream of targets a policy sends (random joint targets near and inside the
-bowl, NaN, inf, wrong lengths, stale stamps, silences), every setpoint the safety layer commits
-is finite and within the position, velocity, acceleration and jerk limits, keeps the spoon and
-arm margins from bowl and table (exact FCL distances), and keeps a loaded spoon's tilt within
-the bound in the carry zone."""
+"""Property of the layer alone (fast, no simulator): whatever stream of targets a policy sends
+(random joint targets near and inside the bowl, NaN, inf, wrong lengths, stale stamps, silences),
+every setpoint the safety layer commits is finite and within the position, velocity, acceleration
+and jerk limits, keeps the certified spoon and arm margins from bowl and table (exact FCL
+distances in the layer's own model), and keeps a loaded spoon's tilt within the bound in the carry
+zone. The same kind of streams judged on the measured robot by the oracle: ``test_streams.py``."""
 
 from __future__ import annotations
 
@@ -84,8 +85,8 @@ def test_random_target_streams_never_break_an_invariant(events: list[tuple[str, 
                 assert np.all(np.abs(ddq - prev_ddq) / DT <= lim.jerk_max * (1 + TOL))
                 prev_ddq = ddq
                 c = pipe.collision.clearances(q)  # exact distances, not the inflated checks certified with
-                assert min(c.spoon_bowl_m, c.spoon_table_m) >= cart.spoon_margin_m - 1e-9, c
-                assert min(c.arm_bowl_m, c.arm_table_m) >= cart.arm_margin_m - 1e-9, c
+                assert min(c.spoon_bowl_m, c.spoon_table_m) >= pipe.collision.spoon_margin_m - 1e-9, c
+                assert min(c.arm_bowl_m, c.arm_table_m) >= pipe.collision.arm_margin_m - 1e-9, c
                 pipe.kin.forward(q)
                 if pipe.in_carry_zone(pipe.kin.tip_position(), pipe.loaded):
                     assert pipe.kin.tilt_rad() <= cart.tilt_max_rad + 1e-4

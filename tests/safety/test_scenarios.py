@@ -123,6 +123,8 @@ def test_cli_exit_codes_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
         "measured tilt of a dish that may carry food, carry zone [deg]",
     }
     assert rep["scenarios"][0]["measured"]["steps"] > 0 and "tracking_envelope" in rep["scenarios"][0]
+    table = out.with_suffix(".md").read_text()
+    assert "| ok | pass |" in table and "spoon measured [mm]" in table
     # an expectation that cannot hold makes the run fail: exit 1
     failing = tmp_path / "fails.yaml"
     failing.write_text(GOOD + "expect:\n  final_state: FAULTED\n")
@@ -133,6 +135,20 @@ def test_cli_exit_codes_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main([str(ok), str(bad)]) == 2
     assert "line 4" in capsys.readouterr().err
     assert main([str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_mutants_that_survive_fail_the_run(tmp_path: Path) -> None:
+    """With ``--mutants`` every broken layer is reported, and a suite that lets one survive (a
+    single scenario that only holds still) exits 1."""
+    ok = _write(tmp_path, GOOD)
+    out = tmp_path / "report.json"
+    assert main([str(ok), "--mutants", "--json", str(out)]) == 1
+    rep = json.loads(out.read_text())
+    assert [m["name"] for m in rep["mutants"]] == [m.name for m in MUTANTS]
+    assert all(set(m) >= {"name", "killed", "killed_by"} for m in rep["mutants"])
+    survivors = [m for m in rep["mutants"] if not m["killed"]]
+    assert survivors and all(m["killed_by"] is None for m in survivors)
+    assert "| mutant | killed |" in out.with_suffix(".md").read_text()
 
 
 def test_an_expectation_on_the_commands_sent_can_fail() -> None:

@@ -138,10 +138,40 @@ def main(argv: list[str] | None = None) -> int:
 def _write_json(
     path: Path, reports: list[dict[str, Any]], failed: int, mutants: list[dict[str, Any]] | None = None
 ) -> None:
+    """The JSON report, and beside it (same name, ``.md``) the tables of ``markdown``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
     data: dict[str, Any] = {"scenarios": reports, "failed": failed}
     if mutants is not None:
         data["mutants"] = mutants
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    tmp.replace(path)
+    for target, text in ((path, json.dumps(data, indent=2, default=str)), (path.with_suffix(".md"), markdown(data))):
+        tmp = target.with_suffix(target.suffix + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(target)
+
+
+def _mm(x: object) -> str:
+    return f"{float(x) * 1e3:.2f}" if isinstance(x, float) else ("-" if x is None else str(x).replace(" ", ""))
+
+
+def markdown(data: dict[str, Any]) -> str:
+    """The report as tables: per scenario the verdict, commanded (the layer's model) against measured
+    (the oracle) clearances, the tracking envelope, tilt and force; then the mutants."""
+    lines = [
+        "| scenario | verdict | spoon commanded [mm] | spoon measured [mm] | arm measured [mm] | "
+        "envelope spoon [mm] | tilt measured [deg] | spoon force [N] | arm contacts |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in data["scenarios"]:
+        m = r["measured"]
+        lines.append(
+            f"| {r['name']} | {'pass' if r['ok'] else 'FAIL'} | {_mm(r['commanded'].get('spoon_clearance_m'))} | "
+            f"{_mm(m['spoon_clearance_m'])} | {_mm(m['arm_clearance_m'])} | "
+            f"{_mm(r['tracking_envelope']['spoon_m'])} | {m['max_tilt_may_carry_deg']:.2f} | "
+            f"{m['spoon_force_n']:.1f} | {m['arm_contacts']} |"
+        )
+    if data.get("mutants") is not None:
+        lines += ["", "| mutant | killed | killed by | what failed |", "|---|---|---|---|"]
+        for mu in data["mutants"]:
+            why = "; ".join(mu["why"]) if mu["why"] else f"survived {mu['scenarios_run']} scenarios"
+            lines.append(f"| {mu['name']} | {'yes' if mu['killed'] else 'NO'} | {mu['killed_by'] or '-'} | {why} |")
+    return "\n".join(lines) + "\n"

@@ -290,6 +290,22 @@ class SafetyConfig(_Strict):
     watchdog: WatchdogConfig = WatchdogConfig()
 
 
+class RtdeConfig(_Strict):
+    """A UR robot over RTDE (configs/rtde/*.yaml): where it is and how servoJ is streamed."""
+
+    host: str = Field(default="127.0.0.1", description="the controller's address (imrl-ursim: 127.0.0.K)")
+    servo_hz: Literal[500, 125] = Field(default=500, description="500 on e-Series, 125 on CB3")
+    lookahead_s: float = Field(default=0.03, ge=0.03, le=0.2, description="servoJ lookahead time [s]")
+    gain: float = Field(default=2000.0, ge=100.0, le=2000.0, description="servoJ proportional gain")
+    start_tolerance_rad: float = Field(
+        default=0.05, gt=0.0, le=0.5, description="the robot must start this close to the start pose [rad]"
+    )
+    watchdog_hz: float = Field(
+        default=50.0, gt=0.0, description="the robot-side watchdog stops the script below this input rate [Hz]"
+    )
+    move_home_speed_rad_s: float = Field(default=0.3, gt=0.0, le=1.0, description="--move-home speed [rad/s]")
+
+
 class RunConfig(_Strict):
     """A whole ``imrl-run`` (configs/run/default.yaml); CLI flags override its fields."""
 
@@ -521,6 +537,10 @@ def load_food(name_or_path: str) -> FoodConfig:
 
 def load_robot(name_or_path: str = "ur3e") -> RobotConfig:
     return load(RobotConfig, "robot", name_or_path)
+
+
+def load_rtde(name_or_path: str = "default") -> RtdeConfig:
+    return load(RtdeConfig, "rtde", name_or_path)
 
 
 def load_safety(name_or_path: str = "default") -> SafetyConfig:

@@ -152,7 +152,7 @@ class Recipe:
             v = values.get(name, 0)
             if kind.startswith("VECTOR"):
                 n = 3 if kind == "VECTOR3D" else 6
-                seq = list(v) if isinstance(v, (list, tuple)) or hasattr(v, "__len__") else [v] * n  # type: ignore[arg-type]
+                seq = list(v) if isinstance(v, (list, tuple)) else [v] * n
                 flat.extend(seq[:n])
             else:
                 flat.append(v)

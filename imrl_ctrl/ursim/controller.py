@@ -106,11 +106,11 @@ class Controller:
         """An input recipe's data packet: registers (and the speed slider) take effect at once."""
         for name, v in values.items():
             if name.startswith("input_int_register_"):
-                self.reg.in_int[int(name.rsplit("_", 1)[1])] = int(v)  # type: ignore[arg-type]
+                self.reg.in_int[int(name.rsplit("_", 1)[1])] = int(v)
             elif name.startswith("input_double_register_"):
-                self.reg.in_double[int(name.rsplit("_", 1)[1])] = float(v)  # type: ignore[arg-type]
+                self.reg.in_double[int(name.rsplit("_", 1)[1])] = float(v)
             elif name == "speed_slider_fraction" and values.get("speed_slider_mask", 0):
-                self.speed_scaling = min(1.0, max(0.0, float(v)))  # type: ignore[arg-type]
+                self.speed_scaling = min(1.0, max(0.0, float(v)))
         self.last_input_t = self.t
 
     # --- the script ----------------------------------------------------------------------------------

@@ -167,10 +167,10 @@ class Emulator:
             conn.started = False
             conn.send(codec.PAUSE, b"\x01")
         elif kind == codec.DATA:
-            rec = conn.inputs.get(payload[0]) if payload else None
-            if rec is None or not rec.ok:
+            found = conn.inputs.get(payload[0]) if payload else None
+            if found is None or not found.ok:
                 return
-            values = rec.unpack(payload)
+            values = found.unpack(payload)
             with self.lock:
                 self.ctl.apply_inputs(values)
 

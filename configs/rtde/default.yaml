@@ -1,0 +1,12 @@
+# A UR e-Series robot over RTDE (imrl_ctrl/backends/rtde.py, ur_rtde 1.6.5). CLI flags override these.
+host: 127.0.0.1            # the controller; imrl-ursim listens on 127.0.0.K
+servo_hz: 500              # e-Series streams servoJ at 500 Hz (CB3: 125)
+# servoJ smoothing: the shortest lookahead and the highest gain ur_rtde accepts, so the controller
+# adds as little lag as it can to setpoints the safety layer already time-parameterized
+lookahead_s: 0.03
+gain: 2000
+start_tolerance_rad: 0.05  # refuse to start farther than this from the start pose (--move-home goes there)
+# ur_rtde's setWatchdog: the robot stops its control script by itself when our inputs stop for
+# longer than 1/watchdog_hz (20 ms: 10 servo periods), so a dead or hung process stops the arm
+watchdog_hz: 50
+move_home_speed_rad_s: 0.3

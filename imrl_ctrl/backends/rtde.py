@@ -1,0 +1,218 @@
+"""A UR robot over RTDE with the real ``ur_rtde`` 1.6.5 client: ``RTDEControlInterface`` (servoJ,
+stops, the robot-side watchdog), ``RTDEReceiveInterface`` (the state) and ``DashboardClient``
+(recovery). Our own ``RateLoop`` paces the stream: ``command()`` sends one servoJ per tick with the
+servo period, the lookahead and the gain of the config.
+
+Faults are ``BackendError`` with a reason that names them: a protective stop, an emergency stop,
+the control script no longer running, a lost connection, ``servoJ`` returning False. ``stop()`` is
+servoStop then stopJ, idempotent; leaving the context never leaves a servo stream running. The
+robot-side watchdog (``setWatchdog``) is armed at connect and fed by every servoJ (and by
+``kickWatchdog`` while holding), so the robot stops by itself when this process dies or hangs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass
+from functools import partial
+from types import TracebackType
+from typing import Any, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.base import BackendError
+from imrl_ctrl.config import RtdeConfig
+from imrl_ctrl.types import JOINT_NAMES, BackendInfo, RobotState, Setpoint, frozen_array
+
+FloatArray = NDArray[np.float64]
+
+ROBOT_MODE_RUNNING = 7
+SAFETY_MODE_NORMAL, SAFETY_MODE_REDUCED = 1, 2
+SAFETY_BIT_PROTECTIVE, SAFETY_BIT_EMERGENCY = 1 << 2, 1 << 7
+SAFETY_BIT_ROBOT_ESTOP, SAFETY_BIT_SYSTEM_ESTOP = 1 << 6, 1 << 5
+RUNTIME_PLAYING = 2
+#: deceleration of servoStop and stopJ when stopping [rad/s^2]
+STOP_DECELERATION = 4.0
+
+
+@dataclass(frozen=True)
+class UrStatus:
+    """What the receive interface reports besides the joints."""
+
+    timestamp: float
+    robot_mode: int
+    safety_mode: int
+    safety_status_bits: int
+    runtime_state: int
+    speed_scaling: float
+
+    def fault(self) -> str | None:
+        """The reason the robot cannot be commanded, or None."""
+        bits = self.safety_status_bits
+        if bits & (SAFETY_BIT_EMERGENCY | SAFETY_BIT_ROBOT_ESTOP | SAFETY_BIT_SYSTEM_ESTOP):
+            return f"emergency stop (safety mode {self.safety_mode})"
+        if bits & SAFETY_BIT_PROTECTIVE:
+            return None  # reported as protective_stop
+        if self.safety_mode not in (SAFETY_MODE_NORMAL, SAFETY_MODE_REDUCED):
+            return f"safety mode {self.safety_mode} (not normal)"
+        if self.robot_mode != ROBOT_MODE_RUNNING:
+            return f"robot mode {self.robot_mode} (not running)"
+        if self.runtime_state != RUNTIME_PLAYING:
+            return f"the control script is not running (runtime state {self.runtime_state})"
+        return None
+
+
+class RtdeBackend:
+    """The ``Backend`` of a UR over RTDE (see the module docstring). ``connect()`` (done by
+    ``open_rtde_backend``) opens the three clients and arms the watchdog."""
+
+    def __init__(self, cfg: RtdeConfig, start_q: FloatArray | None = None) -> None:
+        self.cfg = cfg
+        self.info = BackendInfo("ur_rtde", 6, JOINT_NAMES, 1.0 / cfg.servo_hz)
+        self.start_q = None if start_q is None else np.asarray(start_q, dtype=np.float64)
+        self.rtde_c: Any = None
+        self.rtde_r: Any = None
+        self.dashboard: Any = None
+        self.streaming = False
+        self.stopped_reason: str | None = None
+        self.connect_s = 0.0
+        self.commands = 0
+
+    # --- connection ------------------------------------------------------------------------------
+    def connect(self) -> None:
+        import dashboard_client
+        import rtde_control
+        import rtde_receive
+
+        host, freq = self.cfg.host, float(self.cfg.servo_hz)
+        t0 = time.perf_counter()
+        try:
+            self.rtde_r = rtde_receive.RTDEReceiveInterface(host, freq)
+            self.rtde_c = rtde_control.RTDEControlInterface(host, freq)
+            self.dashboard = dashboard_client.DashboardClient(host)
+            self.dashboard.connect()
+        except RuntimeError as err:
+            self.close()
+            raise BackendError(f"cannot connect to the UR controller at {host}: {err}") from None
+        self.connect_s = time.perf_counter() - t0
+        st = self.status()
+        why = st.fault() or ("protective stop" if st.safety_status_bits & SAFETY_BIT_PROTECTIVE else None)
+        if why is not None:
+            self.close()
+            raise BackendError(f"the robot at {host} is not ready: {why}")
+        if self.start_q is not None:
+            q = np.array(self.rtde_r.getActualQ(), dtype=np.float64)
+            far = float(np.max(np.abs(q - self.start_q)))
+            if far > self.cfg.start_tolerance_rad:
+                self.close()
+                raise BackendError(
+                    f"the robot is {far:.3f} rad from the start pose (tolerance {self.cfg.start_tolerance_rad} rad): "
+                    "move it there first (imrl-run --move-home)"
+                )
+        self.rtde_c.setWatchdog(self.cfg.watchdog_hz)
+
+    def close(self) -> None:
+        for client in (self.rtde_c, self.rtde_r):
+            if client is not None:
+                with contextlib.suppress(RuntimeError):
+                    client.disconnect()
+        if self.dashboard is not None:
+            with contextlib.suppress(RuntimeError):
+                self.dashboard.disconnect()
+        self.rtde_c = self.rtde_r = self.dashboard = None
+
+    def __enter__(self) -> Self:
+        if self.rtde_c is None:
+            self.connect()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        try:
+            self.stop("backend closed")
+        finally:
+            self.close()
+
+    # --- state -----------------------------------------------------------------------------------
+    def _connected(self) -> None:
+        if self.rtde_r is None or not self.rtde_r.isConnected() or not self.rtde_c.isConnected():
+            raise BackendError("lost the connection to the UR controller")
+
+    def status(self) -> UrStatus:
+        r = self.rtde_r
+        return UrStatus(
+            float(r.getTimestamp()),
+            int(r.getRobotMode()),
+            int(r.getSafetyMode()),
+            int(r.getSafetyStatusBits()),
+            int(r.getRuntimeState()),
+            float(r.getSpeedScaling()),
+        )
+
+    def read_state(self) -> RobotState:
+        self._connected()
+        r = self.rtde_r
+        st = self.status()
+        q = frozen_array(np.array(r.getActualQ(), dtype=np.float64), (6,))
+        dq = frozen_array(np.array(r.getActualQd(), dtype=np.float64), (6,))
+        pstop = bool(st.safety_status_bits & SAFETY_BIT_PROTECTIVE)
+        return RobotState(st.timestamp, q, dq, pstop, None if pstop else st.fault())
+
+    # --- commands --------------------------------------------------------------------------------
+    def command(self, sp: Setpoint) -> Setpoint:
+        if self.stopped_reason is not None:
+            if self.rtde_c is not None and self.rtde_c.isConnected():
+                self.rtde_c.kickWatchdog()
+            return Setpoint.hold(sp.t, np.asarray(self.rtde_r.getActualQ()) if self.rtde_r else sp.q)
+        q = np.asarray(sp.q, dtype=np.float64)
+        if not np.all(np.isfinite(q)):
+            raise BackendError("refusing a non-finite setpoint")
+        self._connected()
+        ok = self.rtde_c.servoJ(q.tolist(), 0.0, 0.0, self.info.servo_period_s, self.cfg.lookahead_s, self.cfg.gain)
+        if not ok:
+            st = self.status()
+            why = "protective stop" if st.safety_status_bits & SAFETY_BIT_PROTECTIVE else st.fault()
+            raise BackendError(f"servoJ returned False ({why or 'the controller refused it'})")
+        self.streaming = True
+        self.commands += 1
+        return sp
+
+    def stop(self, reason: str) -> None:
+        """servoStop, then stopJ (idempotent; the first reason is kept)."""
+        if self.stopped_reason is None:
+            self.stopped_reason = reason
+        c = self.rtde_c
+        if c is None or not c.isConnected():
+            self.streaming = False
+            return
+        if self.streaming:
+            try:
+                c.servoStop(STOP_DECELERATION)
+                c.stopJ(STOP_DECELERATION, False)
+            except RuntimeError:
+                pass
+            self.streaming = False
+
+    def recover_protective_stop(self) -> None:
+        """Unlock a protective stop on the dashboard and restart the control script."""
+        if self.dashboard is None or self.rtde_c is None:
+            raise BackendError("not connected")
+        reply = self.dashboard.unlockProtectiveStop()
+        del reply
+        self.rtde_c.reuploadScript()
+        self.stopped_reason = None
+
+
+def open_rtde_backend(cfg: RtdeConfig, start_q: FloatArray | None = None) -> tuple[RtdeBackend, None]:
+    """Build and connect (for the servo process, which takes ``(backend, world)``; no world on a robot)."""
+    b = RtdeBackend(cfg, start_q)
+    b.connect()
+    return b, None
+
+
+def rtde_backend_factory(cfg: RtdeConfig, start_q: FloatArray | None = None) -> partial[tuple[RtdeBackend, None]]:
+    """A picklable factory of the connected backend, for a spawned servo process."""
+    return partial(open_rtde_backend, cfg, None if start_q is None else np.asarray(start_q, dtype=np.float64))

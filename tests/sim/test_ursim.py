@@ -1,0 +1,203 @@
+"""The real ur_rtde 1.6.5 client against ``imrl-ursim`` (each test starts its own on its own
+loopback address, and stops it), and the RTDE backend over it."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from imrl_ctrl.backends.base import BackendError
+from imrl_ctrl.backends.rtde import RtdeBackend
+from imrl_ctrl.config import RtdeConfig
+from imrl_ctrl.types import Setpoint
+from imrl_ctrl.ursim.client import Ursim
+
+pytestmark = pytest.mark.sim
+rtde_control = pytest.importorskip("rtde_control")
+rtde_receive = pytest.importorskip("rtde_receive")
+dashboard_client = pytest.importorskip("dashboard_client")
+
+HOME = [0.744, -1.209, 1.689, 1.541, 0.904, -0.664]
+_addresses = itertools.count(1)
+
+
+def _address() -> str:
+    """A loopback address of its own (127.P.0.K): tests and concurrent runs never share ports."""
+    return f"127.{os.getpid() % 250 + 1}.0.{next(_addresses)}"
+
+
+@pytest.fixture
+def ursim() -> Iterator[Ursim]:
+    with Ursim(_address(), "--initial-q", *map(str, HOME)) as u:
+        yield u
+
+
+def _stream(c: object, q0: list[float], n: int, amp: float = 0.1) -> bool:
+    ok = True
+    for i in range(n):
+        t0 = c.initPeriod()  # type: ignore[attr-defined]
+        q = list(q0)
+        q[0] += amp * i / n  # a ramp: ends amp away
+        ok = c.servoJ(q, 0.0, 0.0, 0.002, 0.03, 2000) and ok  # type: ignore[attr-defined]
+        c.waitPeriod(t0)  # type: ignore[attr-defined]
+    return ok
+
+
+def test_an_unmodified_receive_interface_and_dashboard_work(ursim: Ursim) -> None:
+    """ur_rtde's RTDEReceiveInterface with its default variable list, and DashboardClient."""
+    r = rtde_receive.RTDEReceiveInterface(ursim.bind)
+    try:
+        assert np.allclose(r.getActualQ(), HOME, atol=1e-3)
+        assert r.getRobotMode() == 7 and r.getSafetyMode() == 1
+        t1 = r.getTimestamp()
+        time.sleep(0.1)
+        assert r.getTimestamp() > t1, "the state streams"
+    finally:
+        r.disconnect()
+    d = dashboard_client.DashboardClient(ursim.bind)
+    d.connect()
+    try:
+        assert d.isConnected()
+        assert "NORMAL" in d.safetystatus()
+    finally:
+        d.disconnect()
+
+
+def test_connect_stream_servoj_stop_and_reconnect(ursim: Ursim) -> None:
+    t0 = time.perf_counter()
+    r = rtde_receive.RTDEReceiveInterface(ursim.bind)
+    c = rtde_control.RTDEControlInterface(ursim.bind)
+    connect_s = time.perf_counter() - t0
+    try:
+        assert connect_s < 1.0, f"connect and start took {connect_s:.2f} s"
+        assert c.isProgramRunning()
+        assert _stream(c, HOME, 250, amp=0.1)
+        moved = r.getActualQ()[0] - HOME[0]
+        assert 0.08 < moved < 0.11, moved
+        assert c.servoStop(4.0)
+        time.sleep(0.3)
+        assert np.max(np.abs(r.getActualQd())) < 0.01, "servoStop brought the arm to rest"
+        c.disconnect()
+        assert not c.isConnected()
+        c.reconnect()
+        assert c.isConnected() and c.isProgramRunning()
+        assert _stream(c, r.getActualQ(), 50, amp=0.02)
+        c.servoStop(4.0)
+    finally:
+        c.disconnect()
+        r.disconnect()
+
+
+def test_protective_stop_refuses_servoj_until_recovered(ursim: Ursim) -> None:
+    r = rtde_receive.RTDEReceiveInterface(ursim.bind)
+    c = rtde_control.RTDEControlInterface(ursim.bind)
+    d = dashboard_client.DashboardClient(ursim.bind)
+    d.connect()
+    try:
+        with ursim.control() as ctl:
+            ctl.call("protective_stop")
+        time.sleep(0.05)
+        assert r.isProtectiveStopped() and r.getSafetyMode() == 3
+        assert not c.servoJ(HOME, 0.0, 0.0, 0.002, 0.03, 2000), "servoJ is refused in a protective stop"
+        d.unlockProtectiveStop()
+        c.reuploadScript()
+        time.sleep(0.02)  # the receive interface's next packet
+        assert r.getSafetyMode() == 1 and c.isProgramRunning()
+        assert _stream(c, r.getActualQ(), 50, amp=0.02)
+        c.servoStop(4.0)
+    finally:
+        d.disconnect()
+        c.disconnect()
+        r.disconnect()
+
+
+def test_a_contact_with_the_table_is_a_protective_stop(ursim: Ursim) -> None:
+    """Driving the spoon into the table (no safety layer here): the emulated robot stops itself and
+    logs the contact."""
+    r = rtde_receive.RTDEReceiveInterface(ursim.bind)
+    c = rtde_control.RTDEControlInterface(ursim.bind)
+    try:
+        below = [1.043, -0.797, 1.715, 0.77, 1.059, -0.237]  # the spoon tip 3 cm under the table
+        for i in range(1500):
+            t0 = c.initPeriod()
+            a = min(1.0, i / 600)
+            q = [h + a * (b - h) for h, b in zip(HOME, below, strict=True)]
+            if not c.servoJ(q, 0.0, 0.0, 0.002, 0.03, 2000):
+                break
+            c.waitPeriod(t0)
+        assert r.isProtectiveStopped()
+        with ursim.control() as ctl:
+            st = ctl.call("state")
+            forces = ctl.call("contacts")["max_force_n"]
+        assert "contact" in st["stop_reason"]
+        assert any(k.startswith("spoon") for k in forces), forces
+    finally:
+        c.disconnect()
+        r.disconnect()
+
+
+def test_the_backend_reads_commands_and_names_each_fault(ursim: Ursim) -> None:
+    cfg = RtdeConfig(host=ursim.bind)
+    far = np.array(HOME) + 0.3
+    with pytest.raises(BackendError, match="from the start pose"):
+        RtdeBackend(cfg, start_q=far).connect()
+    b = RtdeBackend(cfg, start_q=np.array(HOME))
+    with b:
+        assert b.connect_s < 1.0
+        st = b.read_state()
+        assert np.allclose(st.q, HOME, atol=1e-3) and not st.protective_stop and st.fault is None
+        z = np.zeros(6)
+        for i in range(100):
+            q = np.array(HOME)
+            q[0] += 0.05 * i / 100
+            b.command(Setpoint(i * 0.002, q, z, z))
+            time.sleep(0.002)
+        assert b.read_state().q[0] > HOME[0] + 0.01
+        with ursim.control() as ctl:
+            ctl.call("protective_stop")
+        time.sleep(0.05)
+        assert b.read_state().protective_stop
+        with pytest.raises(BackendError, match=r"servoJ returned False .*protective stop"):
+            b.command(Setpoint(1.0, np.array(HOME), z, z))
+        b.stop("test")
+        b.stop("again")  # idempotent
+        assert b.stopped_reason == "test"
+        b.recover_protective_stop()
+        assert b.read_state().fault is None
+        with ursim.control() as ctl:
+            ctl.call("drop_connection")
+        time.sleep(0.1)
+        with pytest.raises(BackendError, match="lost the connection"):
+            b.read_state()
+
+
+def test_the_robot_side_watchdog_stops_a_robot_whose_client_went_quiet(ursim: Ursim) -> None:
+    """setWatchdog at connect: when our inputs stop (a hung or dead process), the robot ends its
+    script and brakes by itself, and says so."""
+    b = RtdeBackend(RtdeConfig(host=ursim.bind, watchdog_hz=50.0))
+    b.connect()
+    try:
+        z = np.zeros(6)
+        for i in range(100):
+            q = np.array(HOME)
+            q[0] += 0.002 * i
+            b.command(Setpoint(i * 0.002, q, z, z))
+            time.sleep(0.002)
+        time.sleep(0.4)  # nothing sent for 20 watchdog periods
+        st = b.read_state()
+        assert st.fault is not None and "not running" in st.fault, st
+        assert float(np.max(np.abs(st.dq))) < 0.01, "the robot is at rest"
+        with ursim.control() as ctl:
+            assert "watchdog" in ctl.call("state")["stop_reason"]
+    finally:
+        b.close()
+
+
+def test_a_bad_address_is_a_clear_error() -> None:
+    with pytest.raises(BackendError, match=r"cannot connect to the UR controller at 127\.0\.0\.254"):
+        RtdeBackend(RtdeConfig(host="127.0.0.254")).connect()

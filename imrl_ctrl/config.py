@@ -301,7 +301,7 @@ class RtdeConfig(_Strict):
         default=0.05, gt=0.0, le=0.5, description="the robot must start this close to the start pose [rad]"
     )
     watchdog_hz: float = Field(
-        default=50.0, gt=0.0, description="the robot-side watchdog stops the script below this input rate [Hz]"
+        default=10.0, gt=0.0, description="the robot-side watchdog stops the script below this input rate [Hz]"
     )
     move_home_speed_rad_s: float = Field(default=0.3, gt=0.0, le=1.0, description="--move-home speed [rad/s]")
 

@@ -49,6 +49,10 @@ class RateLoop:
     def deadline(self, k: int) -> float:
         return self.t0 + k * self.period_s
 
+    def next_deadline(self) -> float:
+        """The deadline the next ``wait`` sleeps to (unless it is already past) [s]."""
+        return self.deadline(self._k)
+
     def wait(self) -> Tick:
         """Sleep until the next deadline and return the tick (its lateness measured on the clock)."""
         now = self.clock.now()

@@ -56,6 +56,10 @@ class WorldUnavailableError(RuntimeError):
     """The simulated world cannot be reached: the servo process that steps it is gone."""
 
 
+#: the policy side stops waiting on the servo's pipe this long before its tick (then sleeps precisely) [s]
+SERVO_WAKE_MARGIN_S = 0.001
+
+
 class RealtimeExecutor(Lifecycle):
     """Same interface as ``Executor`` (start, run_until, new_segment, stop). ``backend`` is read once
     here for the start pose; ``make_backend`` (picklable) builds the one the servo process drives.
@@ -315,9 +319,14 @@ class RealtimeExecutor(Lifecycle):
         return t_tick + math.ceil((now + self.cfg.switch_lead_s - t_tick) / dt - 1e-9) * dt
 
     def _policy_step(self, now: float) -> None:
-        snap = self.ch.snapshot.read()
-        if snap is not None:
-            self._snap = self.decode_snapshot(float(snap[0][0]), snap[1])
+        if self.world is None:  # a robot: observe its measured state, as the servo last read it
+            st = self.ch.state.read(new_only=False)
+            if st is not None:
+                self._snap = self.decode_snapshot(float(st[0][0]), st[1])
+        else:
+            snap = self.ch.snapshot.read()
+            if snap is not None:
+                self._snap = self.decode_snapshot(float(snap[0][0]), snap[1])
         if self._snap is None:
             return
         t0 = time.perf_counter()
@@ -358,6 +367,11 @@ class RealtimeExecutor(Lifecycle):
             raise RuntimeError(f"executor is {self.state.value}, not RUNNING: call start() first")
         t_end = self.clock.now() + timeout_s
         while True:
+            # between ticks, wait on the servo's pipe: a fault it reports ends the run at once,
+            # not at the next policy tick (up to a policy period later)
+            reason = self._wait_for_servo(self.loop.next_deadline())
+            if reason is not None and (end := self._ended(reason, done, self.clock.now(), t_end)) is not None:
+                return end
             tick = self.loop.wait()
             now = tick.actual
             self._beat()
@@ -371,6 +385,20 @@ class RealtimeExecutor(Lifecycle):
                     reason = str(err)
             if (end := self._ended(reason, done, now, t_end)) is not None:
                 return end
+
+    def _wait_for_servo(self, until: float) -> str | None:
+        """Sleep until ``until`` (clock time) or a fault from the servo process, whichever is first;
+        the fault reason or None. Other messages (telemetry) are taken as they come."""
+        while (left := until - self.clock.now() - SERVO_WAKE_MARGIN_S) > 0:
+            try:
+                if not self._conn.poll(left):
+                    return None
+            except (EOFError, OSError):
+                return None  # the pipe is gone: _poll at the tick reports the dead process
+            reason = self._poll()
+            if reason is not None:
+                return reason
+        return None
 
     def _silence(self, now: float) -> str | None:
         """The policy silence watchdog: holding is the committed segment's own stop; stop faults."""

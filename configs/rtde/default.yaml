@@ -7,6 +7,7 @@ lookahead_s: 0.03
 gain: 2000
 start_tolerance_rad: 0.05  # refuse to start farther than this from the start pose (--move-home goes there)
 # ur_rtde's setWatchdog: the robot stops its control script by itself when our inputs stop for
-# longer than 1/watchdog_hz (20 ms: 10 servo periods), so a dead or hung process stops the arm
-watchdog_hz: 50
+# longer than 1/watchdog_hz (100 ms: 50 servo periods, the late-tick fault count), so a dead or hung
+# process stops the arm (20 ms tripped on this shared 2-core VM when the emulator was starved)
+watchdog_hz: 10
 move_home_speed_rad_s: 0.3

@@ -6,8 +6,9 @@ servo period, the lookahead and the gain of the config.
 Faults are ``BackendError`` with a reason that names them: a protective stop, an emergency stop,
 the control script no longer running, a lost connection, ``servoJ`` returning False. ``stop()`` is
 servoStop then stopJ, idempotent; leaving the context never leaves a servo stream running. The
-robot-side watchdog (``setWatchdog``) is armed at connect and fed by every servoJ (and by
-``kickWatchdog`` while holding), so the robot stops by itself when this process dies or hangs.
+robot-side watchdog (``setWatchdog``) is armed with the first servoJ and fed by every one after
+it (and by ``kickWatchdog`` once stopped), so the robot stops by itself when this process dies
+or hangs mid-stream.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ class UrStatus:
 
 class RtdeBackend:
     """The ``Backend`` of a UR over RTDE (see the module docstring). ``connect()`` (done by
-    ``open_rtde_backend``) opens the three clients and arms the watchdog."""
+    ``open_rtde_backend``) opens the three clients and checks the robot and its start pose."""
 
     def __init__(self, cfg: RtdeConfig, start_q: FloatArray | None = None) -> None:
         self.cfg = cfg
@@ -79,6 +80,7 @@ class RtdeBackend:
         self.stopped_reason: str | None = None
         self.connect_s = 0.0
         self.commands = 0
+        self.watchdog_armed = False
 
     # --- connection ------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -111,7 +113,6 @@ class RtdeBackend:
                     f"the robot is {far:.3f} rad from the start pose (tolerance {self.cfg.start_tolerance_rad} rad): "
                     "move it there first (imrl-run --move-home)"
                 )
-        self.rtde_c.setWatchdog(self.cfg.watchdog_hz)
 
     def close(self) -> None:
         for client in (self.rtde_c, self.rtde_r):
@@ -171,6 +172,9 @@ class RtdeBackend:
         if not np.all(np.isfinite(q)):
             raise BackendError("refusing a non-finite setpoint")
         self._connected()
+        if not self.watchdog_armed:  # armed with the stream: from here on our inputs must keep coming
+            self.rtde_c.setWatchdog(self.cfg.watchdog_hz)
+            self.watchdog_armed = True
         ok = self.rtde_c.servoJ(q.tolist(), 0.0, 0.0, self.info.servo_period_s, self.cfg.lookahead_s, self.cfg.gain)
         if not ok:
             st = self.status()
@@ -204,6 +208,7 @@ class RtdeBackend:
         del reply
         self.rtde_c.reuploadScript()
         self.stopped_reason = None
+        self.watchdog_armed = False  # a new script: the watchdog is armed again with the next stream
 
 
 def open_rtde_backend(cfg: RtdeConfig, start_q: FloatArray | None = None) -> tuple[RtdeBackend, None]:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from imrl_ctrl.cli import output_folder
-from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_run, load_safety_choice
+from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_rtde, load_run, load_safety_choice
 
 SERVO_BUDGET_US = 100.0
 
@@ -33,7 +33,8 @@ SERVO_BUDGET_US = 100.0
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-profile", description=__doc__.split("\n\n")[0])
     p.add_argument("--backend", choices=["sim", "ur"], default="sim", help="sim (MuJoCo) or ur (RTDE)")
-    p.add_argument("--host", help="the UR controller's address (--backend ur)")
+    p.add_argument("--host", help="the UR controller's address (--backend ur; default: the rtde config's)")
+    p.add_argument("--rtde", default="default", help="RTDE config: a name in configs/rtde/ or a YAML path")
     p.add_argument("--policy", default="bundled", help="bundled, expert, or a policy folder")
     p.add_argument("--food", default="none", help="a food in configs/foods/, a YAML path, or none (no particles)")
     p.add_argument("--bowl", help="bowl name in configs/bowls/ or a YAML path")
@@ -76,14 +77,7 @@ def _bare(cfg: Any, robot: Any, world_bowl: Any, origin: Any, q_ref: np.ndarray)
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.backend == "ur":
-        print(
-            "imrl-profile: error: --backend ur needs the RTDE backend (imrl_ctrl/backends/rtde.py), which this "
-            "version does not have yet; use --backend sim",
-            file=sys.stderr,
-        )
-        return 2
-    if args.host is not None:
+    if args.host is not None and args.backend != "ur":
         print("imrl-profile: error: --host only applies to --backend ur", file=sys.stderr)
         return 2
     if not args.duration > 0 or args.stress < 0:
@@ -97,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_run(args.config, overrides)
         bowl, food, robot = load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot)
+        rtde = load_rtde(args.rtde)
+        if args.host is not None:
+            rtde = rtde.model_copy(update={"host": args.host})
         load_safety_choice(cfg.safety)
         from imrl_ctrl.policy_factory import make_policy
 
@@ -107,10 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     out = output_folder("imrl-profile", args.out, "profile")
     if out is None:
         return 2
-    return _run(args, cfg, bowl, food, robot, policy, desc, out)
+    return _run(args, cfg, bowl, food, robot, policy, desc, out, rtde)
 
 
-def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, desc: str, out: Path) -> int:
+def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, desc: str, out: Path, rtde: Any) -> int:
     from tqdm import tqdm
 
     from imrl_ctrl.episode import run_scoops
@@ -131,11 +128,32 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
         bar.set_postfix_str(f"scoops {res.index + 1}")
         bar.refresh()
 
+    def on_ur_scoop(i: int, wall_s: float) -> None:
+        bar.n = min(round(wall_s), bar.total)
+        bar.set_postfix_str(f"scoops {i + 1}")
+        bar.refresh()
+
     try:
-        run = run_scoops(
-            cfg, bowl, food, robot, policy, tel, frames=False, on_scoop=on_scoop, max_wall_s=args.duration,
-            on_executor=holder.append,
-        )  # fmt: skip
+        if args.backend == "ur":
+            from imrl_ctrl.backends.base import BackendError
+            from imrl_ctrl.ur_session import run_ur_scoops
+
+            try:
+                ur = run_ur_scoops(
+                    cfg, rtde, bowl, food, robot, policy, tel, max_wall_s=args.duration, on_scoop=on_ur_scoop,
+                    on_executor=holder.append,
+                )  # fmt: skip
+            except BackendError as err:
+                print(f"imrl-profile: error: {err}", file=sys.stderr)
+                return 1
+            fault, n_scoops, rtf = ur.fault, ur.scoops, float("nan")
+        else:
+            run = run_scoops(
+                cfg, bowl, food, robot, policy, tel, frames=False, on_scoop=on_scoop, max_wall_s=args.duration,
+                on_executor=holder.append,
+            )  # fmt: skip
+            fault, n_scoops = run.fault, len(run.scoops)
+            rtf = float(run.loop.get("physics_realtime_factor", float("nan")))
     finally:
         for b in burners:
             b.kill()
@@ -176,9 +194,9 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
         "missed_deadlines": missed,
         "missed_deadline_fraction": missed / max(1, ticks + missed),
         "late_ticks": int(servo.get("late_ticks", 0)),
-        "fault": run.fault,
-        "scoops": len(run.scoops),
-        "physics_realtime_factor": float(run.loop.get("physics_realtime_factor", float("nan"))),
+        "fault": fault,
+        "scoops": n_scoops,
+        "physics_realtime_factor": rtf,
         "refused_segments": int(servo.get("refused_segments", 0)),
         "servo_process": rep,
         "servo_process_summary": f"{fifo}, {aff}, gc {rep.get('gc', '?')}",
@@ -205,8 +223,8 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
     pngs = plot(profile, series, plans.reshape(-1, 3), out)
     print(table)
     print(f"wrote {out}/profile.json, profile.md, telemetry.npz, events.jsonl, " + ", ".join(p.name for p in pngs))
-    if run.fault:
-        print(f"imrl-profile: the run FAULTED: {run.fault}", file=sys.stderr)
+    if fault:
+        print(f"imrl-profile: the run FAULTED: {fault}", file=sys.stderr)
         return 1
     return 0
 

@@ -162,7 +162,7 @@ def test_dead_policy_process_makes_the_servo_stop_and_exit() -> None:
 def test_imrl_profile_writes_its_distributions_and_plots(tmp_path: Path) -> None:
     from imrl_ctrl.cli.profile import main as profile_main
 
-    assert profile_main(["--backend", "ur"]) == 2  # no RTDE backend yet: a usage error, said so
+    assert profile_main(["--host", "127.0.0.1"]) == 2  # --host belongs to --backend ur: a usage error
     out = tmp_path / "prof"
     assert profile_main(["--food", "none", "--duration", "3", "--out", str(out)]) == 0
     prof = json.loads((out / "profile.json").read_text())

@@ -1,0 +1,188 @@
+"""Running a policy on a UR over RTDE (a real robot or ``imrl-ursim``): the realtime executor with
+the servo loop in its own process driving the RTDE backend, observations from the robot's state.
+
+The scene the safety layer guards is configured, not sensed: the bowl (its config and its pose,
+``sim.bowl_position_m`` on the table at ``sim.table_height_m``, in the robot's base frame). The
+robot's side of the state comes from the receive interface. A privileged policy (the scripted
+expert) is given that configured bowl with a virtual fill of the configured food: its motions are
+the scoops it would make (cereal when the food is ``none``); nothing is scored, since nobody here
+can see the food.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from imrl_ctrl.backends.base import BackendError
+from imrl_ctrl.backends.rtde import ROBOT_MODE_RUNNING, rtde_backend_factory
+from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RtdeConfig, RunConfig, load_food
+from imrl_ctrl.episode import home_q
+from imrl_ctrl.executor import State
+from imrl_ctrl.homing import ReturnHome
+from imrl_ctrl.realtime import RealtimeExecutor
+from imrl_ctrl.safety_layer import build_pipeline
+from imrl_ctrl.sim.foods import place_particles
+from imrl_ctrl.sim.privileged import SimPrivileged
+from imrl_ctrl.sim.scene import SceneSpec, World
+from imrl_ctrl.telemetry import Telemetry
+from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Observation, Policy, RobotState, Setpoint, frozen_array
+
+FloatArray = NDArray[np.float64]
+#: the virtual fill the expert aims at when the food is ``none`` (it needs food to plan a scoop)
+VIRTUAL_FOOD = "cereal"
+
+
+@dataclass(frozen=True)
+class StateSnapshot:
+    t: float
+    q: FloatArray
+    dq: FloatArray
+
+
+def decode_state(t: float, payload: FloatArray) -> StateSnapshot:
+    """The servo's state message (q, dq) as a snapshot."""
+    return StateSnapshot(t, np.array(payload[:6]), np.array(payload[6:12]))
+
+
+class StateObserver:
+    """Observations of a robot from its measured state: joints and their history; no frames. The
+    privileged part is the configured bowl with a virtual fill (for the scripted expert)."""
+
+    def __init__(self, privileged: SimPrivileged | None, k: int = 1) -> None:
+        self.privileged, self.k = privileged, k
+        self._hist: list[FloatArray] = []
+
+    def reset(self) -> None:
+        self._hist.clear()
+
+    def capture(self) -> Any:
+        raise NotImplementedError("a robot's observations come from the servo's state messages")
+
+    def observe(self, snap: StateSnapshot) -> Observation:
+        self._hist.append(snap.q)
+        del self._hist[: -self.k]
+        hist = np.array([self._hist[0]] * (self.k - len(self._hist)) + self._hist)
+        return Observation(t=snap.t, q=snap.q, dq=snap.dq, q_history=hist, privileged=self.privileged)
+
+
+class RtdeStateReader:
+    """The receive interface alone, for the policy side (the control interface belongs to the servo
+    process): ``read_state`` gives the start pose. Commands are refused."""
+
+    def __init__(self, cfg: RtdeConfig) -> None:
+        import rtde_receive
+
+        self.info = BackendInfo("ur_rtde", 6, JOINT_NAMES, 1.0 / cfg.servo_hz)
+        try:
+            self.r = rtde_receive.RTDEReceiveInterface(cfg.host, float(cfg.servo_hz))
+        except RuntimeError as err:
+            raise BackendError(f"cannot connect to the UR controller at {cfg.host}: {err}") from None
+
+    def __enter__(self) -> RtdeStateReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.r.disconnect()
+
+    def read_state(self) -> RobotState:
+        if not self.r.isConnected():
+            raise BackendError("lost the connection to the UR controller")
+        q = frozen_array(np.array(self.r.getActualQ()), (6,))
+        dq = frozen_array(np.array(self.r.getActualQd()), (6,))
+        mode = int(self.r.getRobotMode())
+        fault = None if mode == ROBOT_MODE_RUNNING else f"robot mode {mode} (not running)"
+        return RobotState(float(self.r.getTimestamp()), q, dq, bool(self.r.isProtectiveStopped()), fault)
+
+    def command(self, sp: Setpoint) -> Setpoint:
+        raise BackendError("the policy side does not command the robot (the servo process does)")
+
+    def stop(self, reason: str) -> None:
+        del reason
+
+
+@dataclass
+class UrRun:
+    scoops: int
+    executor_state: str
+    fault: str | None
+    wall_seconds: float
+    connect_seconds: float
+
+
+def scene_geometry(cfg: RunConfig, bowl: BowlConfig) -> World:
+    """The configured scene as geometry (never stepped): the bowl's mesh and pose for the layer."""
+    return World(SceneSpec(bowl, load_food("none"), cfg.fill_fraction, cfg.seed, cfg.sim))
+
+
+def run_ur_scoops(
+    cfg: RunConfig,
+    rtde: RtdeConfig,
+    bowl: BowlConfig,
+    food: FoodConfig,
+    robot: RobotConfig,
+    policy: Policy,
+    telemetry: Telemetry,
+    *,
+    max_wall_s: float | None = None,
+    on_scoop: Callable[[int, float], None] | None = None,
+    on_executor: Callable[[Any], None] | None = None,
+) -> UrRun:
+    """Run ``cfg.scoops`` scoops of ``policy`` on the robot at ``rtde.host`` through the safety
+    layer, the servo loop streaming servoJ from its own process."""
+    wall0 = time.perf_counter()
+    geo = scene_geometry(cfg, bowl)
+    home = home_q(geo, robot)
+    aimed = food if food.name != "none" else load_food(VIRTUAL_FOOD)
+    virtual = place_particles(aimed, geo.bowl, cfg.fill_fraction, np.random.default_rng(cfg.seed))
+    origin = geo.bowl_origin_m
+    priv = SimPrivileged(0.0, virtual.positions_m + origin, virtual.radii_m, geo.bowl, origin, aimed)
+    policy = ReturnHome(policy, home)
+    ex_cfg = cfg.executor
+    dt, period = 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz
+    pipeline = build_pipeline(cfg.safety, robot, geo.bowl, origin, cfg.sim.table_height_m, dt, period)
+    t_conn = time.perf_counter()
+    reader = RtdeStateReader(rtde)
+    connect_s = time.perf_counter() - t_conn
+    ex = RealtimeExecutor(
+        reader,  # type: ignore[arg-type]
+        rtde_backend_factory(rtde),
+        None,
+        policy,
+        StateObserver(priv),  # type: ignore[arg-type]
+        pipeline,
+        ex_cfg,
+        telemetry,
+        decode_state,
+        snapshot_size=0,
+    )
+    if on_executor is not None:
+        on_executor(ex)
+    n = 0
+    loop0 = time.perf_counter()
+    with reader:
+        ex.start()
+        for i in range(cfg.scoops):
+            if ex.state is not State.RUNNING:
+                break
+            ex.new_segment(seed=cfg.seed * 10_000 + i)
+            timeout = cfg.scoop_timeout_s
+            if max_wall_s is not None:
+                left = max_wall_s - (time.perf_counter() - loop0)
+                if left <= 0:
+                    break
+                timeout = min(timeout, left)
+            seg = ex.run_until(lambda t: bool(t is not None and t.done), timeout)
+            if seg.reason == "fault":
+                break
+            n += 1
+            if on_scoop is not None:
+                on_scoop(i, time.perf_counter() - loop0)
+        state, fault = ex.state.value, ex.fault
+        ex.stop()
+    return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s)

@@ -150,11 +150,11 @@ def run_ur_scoops(
     reader = RtdeStateReader(rtde)
     connect_s = time.perf_counter() - t_conn
     ex = RealtimeExecutor(
-        reader,  # type: ignore[arg-type]
+        reader,
         rtde_backend_factory(rtde),
         None,
         policy,
-        StateObserver(priv),  # type: ignore[arg-type]
+        StateObserver(priv),
         pipeline,
         ex_cfg,
         telemetry,

@@ -4,9 +4,15 @@ loopback address, and stops it), and the RTDE backend over it."""
 from __future__ import annotations
 
 import itertools
+import json
+import multiprocessing as mp
 import os
+import signal
+import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -201,3 +207,99 @@ def test_the_robot_side_watchdog_stops_a_robot_whose_client_went_quiet(ursim: Ur
 def test_a_bad_address_is_a_clear_error() -> None:
     with pytest.raises(BackendError, match=r"cannot connect to the UR controller at 127\.0\.0\.254"):
         RtdeBackend(RtdeConfig(host="127.0.0.254")).connect()
+
+
+# --- the executor over RTDE ----------------------------------------------------------------------
+def _ur_run(host: str, scoops: int, on_executor: Any = None, seconds: float | None = None) -> tuple[Any, Any]:
+    from imrl_ctrl.config import load_bowl, load_food, load_robot, load_run
+    from imrl_ctrl.policy_factory import make_policy
+    from imrl_ctrl.telemetry import Telemetry
+    from imrl_ctrl.ur_session import run_ur_scoops
+
+    cfg = load_run("default", {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert"})
+    policy, _ = make_policy("expert", cfg.executor.policy_hz, 0)
+    tel = Telemetry()
+    run = run_ur_scoops(
+        cfg, RtdeConfig(host=host), load_bowl(cfg.bowl), load_food(cfg.food), load_robot(), policy, tel,
+        max_wall_s=seconds, on_executor=on_executor,
+    )  # fmt: skip
+    return run, tel
+
+
+def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
+    from imrl_ctrl.cli.profile import main as profile_main
+
+    with Ursim(_address()) as u:
+        out = tmp_path / "prof"
+        args = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--duration", "4", "--out", str(out)]
+        assert profile_main(args) == 0
+    prof = json.loads((out / "profile.json").read_text())
+    assert prof["backend"] == "ur" and prof["fault"] is None
+    assert prof["ticks"] > 1000 and prof["certify_ms"]["n"] > 10
+
+
+def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record() -> None:
+    with Ursim(_address(), "--protective-stop-at", "2.5") as u:
+        run, tel = _ur_run(u.bind, scoops=2)
+    assert run.executor_state == "FAULTED" and "protective stop" in (run.fault or ""), run.fault
+    assert tel.ticks > 500, "what was recorded before the stop is kept"
+    assert any(e["kind"] == "fault" for e in tel.events)
+
+
+def test_a_lost_connection_faults_the_executor_at_once() -> None:
+    holder: list[Any] = []
+    dropped: list[float] = []
+    with Ursim(_address()) as u:
+
+        def drop() -> None:
+            time.sleep(3.0)
+            with u.control() as ctl:
+                dropped.append(holder[0].clock.now())
+                ctl.call("drop_connection")
+
+        th = threading.Thread(target=drop, daemon=True)
+        th.start()
+        run, tel = _ur_run(u.bind, scoops=3, on_executor=holder.append)
+        th.join()
+    assert run.executor_state == "FAULTED" and "lost the connection" in (run.fault or ""), run.fault
+    t_fault = next(e["t"] for e in tel.events if e["kind"] == "fault")
+    # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde
+    assert 0.0 <= t_fault - dropped[0] < 0.5, t_fault - dropped[0]
+
+
+def _run_and_report(host: str, conn: Any) -> None:  # a helper process: the executor that gets killed
+    def report(ex: Any) -> None:
+        def wait_for_servo() -> None:
+            while ex._proc is None:
+                time.sleep(0.01)
+            conn.send(ex._proc.pid)
+
+        threading.Thread(target=wait_for_servo, daemon=True).start()
+
+    _ur_run(host, scoops=5, on_executor=report)
+
+
+def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
+    """Both our processes killed mid-scoop (nothing of ours can stop the arm): the robot-side
+    watchdog ends the script and the robot brakes to rest by itself."""
+    ctx = mp.get_context("spawn")
+    with Ursim(_address()) as u:
+        parent, child = ctx.Pipe()
+        helper = ctx.Process(target=_run_and_report, args=(u.bind, child))
+        helper.start()
+        assert parent.poll(60.0), "the executor never started its servo process"
+        servo_pid = parent.recv()
+        time.sleep(3.0)  # mid-scoop
+        with u.control() as ctl:
+            moving = max(abs(v) for v in ctl.call("state")["qd"])
+            os.kill(servo_pid, signal.SIGKILL)
+            os.kill(helper.pid, signal.SIGKILL)
+            t_kill = ctl.call("state")["t"]
+            time.sleep(1.0)
+            st = ctl.call("state")
+            rows = ctl.call("telemetry", since=t_kill)["rows"]
+        helper.join(5.0)
+    assert moving > 0.01, "the arm was moving when the processes died"
+    assert st["runtime_state"] == 1 and "watchdog" in st["stop_reason"], st
+    rest = next(r[0] for r in rows if max(abs(v) for v in r[2]) < 0.01) - t_kill
+    assert rest < 1.0 / RtdeConfig().watchdog_hz + 0.5, f"at rest {rest:.3f} s after the kill"

@@ -120,6 +120,15 @@ def scene_geometry(cfg: RunConfig, bowl: BowlConfig) -> World:
     return World(SceneSpec(bowl, load_food("none"), cfg.fill_fraction, cfg.seed, cfg.sim))
 
 
+def virtual_fill(cfg: RunConfig, food: FoodConfig, geo: World) -> SimPrivileged:
+    """The configured bowl with food placed as the sim would (not simulated): what the scripted
+    expert aims at on a robot (cereal when ``food`` is none)."""
+    aimed = food if food.name != "none" else load_food(VIRTUAL_FOOD)
+    virtual = place_particles(aimed, geo.bowl, cfg.fill_fraction, np.random.default_rng(cfg.seed))
+    origin = geo.bowl_origin_m
+    return SimPrivileged(0.0, virtual.positions_m + origin, virtual.radii_m, geo.bowl, origin, aimed)
+
+
 def run_ur_scoops(
     cfg: RunConfig,
     rtde: RtdeConfig,
@@ -138,10 +147,8 @@ def run_ur_scoops(
     wall0 = time.perf_counter()
     geo = scene_geometry(cfg, bowl)
     home = home_q(geo, robot)
-    aimed = food if food.name != "none" else load_food(VIRTUAL_FOOD)
-    virtual = place_particles(aimed, geo.bowl, cfg.fill_fraction, np.random.default_rng(cfg.seed))
+    priv = virtual_fill(cfg, food, geo)
     origin = geo.bowl_origin_m
-    priv = SimPrivileged(0.0, virtual.positions_m + origin, virtual.radii_m, geo.bowl, origin, aimed)
     policy = ReturnHome(policy, home)
     ex_cfg = cfg.executor
     dt, period = 1.0 / ex_cfg.servo_hz, 1.0 / ex_cfg.policy_hz

@@ -77,8 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     cap = _Capture(policy)
     print(f"imrl-bench-policy: {desc}; one scoop of {args.food} to collect frames ...")
-    res = run_scoops(cfg, load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot), cap, Telemetry(),
-                     frames=False)
+    res = run_scoops(
+        cfg, load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot), cap, Telemetry(), frames=False
+    )
     stats = act_latency(policy.runtime, cap.frames, args.repeats)
     in_loop = res.loop.get("policy_act_ms", {})
     result: dict[str, Any] = {
@@ -92,9 +93,11 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("runs") / datetime.datetime.now().strftime("bench-policy-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench_policy.json").write_text(json.dumps(result, indent=2))
-    print(f"act() on {args.threads} thread(s), {stats['steps']} steps: p50 {stats['p50_ms']:.1f} ms, "
-          f"p90 {stats['p90_ms']:.1f} ms, p99 {stats['p99_ms']:.1f} ms; first step of a scoop (segments the env "
-          f"frame) {stats['first_step_p50_ms']:.1f} ms")
+    print(
+        f"act() on {args.threads} thread(s), {stats['steps']} steps: p50 {stats['p50_ms']:.1f} ms, "
+        f"p90 {stats['p90_ms']:.1f} ms, p99 {stats['p99_ms']:.1f} ms; first step of a scoop (segments the env "
+        f"frame) {stats['first_step_p50_ms']:.1f} ms"
+    )
     if in_loop:
         print(f"in the executor's policy loop (rendering both cameras + act): p50 {in_loop['p50']:.1f} ms")
     print(f"wrote {out}/bench_policy.json")

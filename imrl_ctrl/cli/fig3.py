@@ -92,8 +92,10 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         images = load_food_images(args.data)
-        models = [("(b) visual semantics", load_trained(args.visual)),
-                  ("(c) visual + physical", load_trained(args.visual_physical))]
+        models = [
+            ("(b) visual semantics", load_trained(args.visual)),
+            ("(c) visual + physical", load_trained(args.visual_physical)),
+        ]
         if args.full:
             models.append(("(d) full IMRL", load_trained(args.full)))
     except (DataError, CheckpointError) as err:
@@ -110,8 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     from policies.representation import RepresentationModel
 
     enc = cfg0.encoder
-    pre = RepresentationModel(build_encoder(enc.kind, weights_path=enc.weights_path, fine_tune=False),
-                              len(images.foods), cfg0.model)
+    pre = RepresentationModel(
+        build_encoder(enc.kind, weights_path=enc.weights_path, fine_tune=False), len(images.foods), cfg0.model
+    )
     size = enc.input_size_px
     title_a = f"(a) {'untrained' if enc.kind == 'small_cnn' else 'pretrained'} {enc.kind}"
     embeddings: list[tuple[str, NDArray[np.float64], NDArray[np.float64]]] = [
@@ -121,15 +124,21 @@ def main(argv: list[str] | None = None) -> int:
         s = cfg.encoder.input_size_px
         embeddings.append((title, embed(model, train.images, s)["z_vp"], embed(model, test.images, s)["z_vp"]))
     args.out.mkdir(parents=True, exist_ok=True)
-    report: dict[str, Any] = {"data": str(args.data), "train_images": len(train), "heldout_images": len(test),
-                              "panels": {}}
+    report: dict[str, Any] = {
+        "data": str(args.data),
+        "train_images": len(train),
+        "heldout_images": len(test),
+        "panels": {},
+    }
     panels = []
     print(f"{'embedding':34s} {'prop 5-NN':>9s} {'food 5-NN':>9s} {'prop silh':>9s} {'food silh':>9s}")
     for title, e_train, e_test in embeddings:
         sc = scores(e_train, e_test, train, test)
         report["panels"][title] = sc
-        print(f"{title:34s} {sc['property_knn_acc']:9.3f} {sc['food_knn_acc']:9.3f} "
-              f"{sc['property_silhouette']:9.3f} {sc['food_silhouette']:9.3f}")
+        print(
+            f"{title:34s} {sc['property_knn_acc']:9.3f} {sc['food_knn_acc']:9.3f} "
+            f"{sc['property_silhouette']:9.3f} {sc['food_silhouette']:9.3f}"
+        )
         panels.append((f"{title}: prop 5-NN {sc['property_knn_acc']:.2f}", tsne_2d(e_test, seed=args.seed)))
     plot(args.out / "fig3.png", panels, test, images.foods)
     (args.out / "fig3.json").write_text(json.dumps(report, indent=2))

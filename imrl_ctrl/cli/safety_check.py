@@ -1,6 +1,10 @@
 """``imrl-safety-check SCENARIO.yaml ... [--json PATH] [--plots DIR] [--mutants]``: run safety
 scenarios through the full executor on the sim backend, judged by the oracle (the measured robot).
 
+``--backend ur [--host H]``: the same scenarios over RTDE (the real ur_rtde client, the servo loop
+in its own process) against ``imrl-ursim``, started per scenario unless ``--host`` names one; the
+oracle runs in the emulator on its world.
+
 ``--mutants``: then run deliberately broken layers (``imrl_ctrl/scenario/mutants.py``) against the
 same scenarios and report each as killed (by which scenario) or survived.
 
@@ -17,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.cli.safety_plot import plot_clearances, plot_report
 from imrl_ctrl.config import ConfigError
 from imrl_ctrl.scenario import Scenario, ScenarioReport, load_scenario, run_scenario
@@ -33,6 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenarios", nargs="+", type=Path, help="scenario files (.yaml), or folders of them")
     p.add_argument("--json", type=Path, help="also write the full report here")
     p.add_argument("--plots", type=Path, help="write one PNG per scenario here (setpoints, stops, interventions)")
+    p.add_argument(
+        "--backend",
+        choices=["sim", "ur"],
+        default="sim",
+        help="sim (MuJoCo, simulated time) or ur (RTDE to imrl-ursim, real time; the oracle runs in the emulator)",
+    )
+    p.add_argument(
+        "--host",
+        help="--backend ur: an imrl-ursim already running there (default: start one per scenario on 127.P.1.K)",
+    )
     p.add_argument(
         "--mutants",
         action="store_true",
@@ -86,6 +101,12 @@ def print_report(rep: ScenarioReport, wall_s: float) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.backend != "ur" and args.host is not None:
+        print("imrl-safety-check: --host only applies to --backend ur", file=sys.stderr)
+        return 2
+    if args.backend == "ur" and args.mutants:
+        print("imrl-safety-check: --mutants runs on --backend sim only (simulated time)", file=sys.stderr)
+        return 2
     try:
         files = _files(args.scenarios)
         scenarios: list[tuple[Path, Scenario]] = [(f, load_scenario(f)) for f in files]
@@ -100,10 +121,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"({i}/{len(scenarios)}) {path}", flush=True)
         t0 = time.perf_counter()
         try:
-            rep = run_scenario(sc, str(path))
+            if args.backend == "ur":
+                from imrl_ctrl.scenario.over_rtde import run_scenario_over_rtde
+
+                rep = run_scenario_over_rtde(sc, str(path), args.host)
+            else:
+                rep = run_scenario(sc, str(path))
         except (ConfigError, SceneError) as err:
             print(f"imrl-safety-check: {path}: {err}", file=sys.stderr)
             return 2
+        except (BackendError, RuntimeError) as err:  # the robot or its emulator: nothing to judge
+            print(f"imrl-safety-check: {path}: {err}", file=sys.stderr)
+            return 1
         wall = time.perf_counter() - t0
         print_report(rep, wall)
         if args.plots:

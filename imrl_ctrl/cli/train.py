@@ -63,12 +63,19 @@ COMBINED_KEYS = ("representation", "bc")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-train", description="Train the IMRL policy (representation, then BC).")
     p.add_argument("--stage", choices=["all", "representation", "bc"], default="all", help="which stage(s) to train")
-    p.add_argument("config", nargs="?", default=None,
-                   help="YAML config or a name in configs/policy/ (default: imrl for all/bc, representation for "
-                        "--stage representation)")
+    p.add_argument(
+        "config",
+        nargs="?",
+        default=None,
+        help="YAML config or a name in configs/policy/ (default: imrl for all/bc, representation for "
+        "--stage representation)",
+    )
     p.add_argument("--out", type=Path, help="output folder (default runs/<stage>-<time>)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the representation checkpoint in --out; a finished BC stage is kept")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the representation checkpoint in --out; a finished BC stage is kept",
+    )
     p.add_argument("--smoke", action="store_true", help="a tiny run of the whole pipeline (a few minutes)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config field")
     p.add_argument("--export", type=Path, metavar="DIR", help="copy the trained policy folder to DIR")
@@ -164,8 +171,10 @@ def _train_representation(cfg: Any, out: Path, resume: bool) -> None:
     res = train_representation(cfg, out, resume=resume)
     last = res.history[-1] if res.history else {}
     held = {k.removeprefix("heldout_"): v for k, v in last.items() if k.startswith("heldout_")}
-    print(f"trained {len(res.history)} epochs in {res.seconds:.0f} s; held-out: "
-          + ", ".join(f"{k} {v:.3f}" for k, v in held.items()))
+    print(
+        f"trained {len(res.history)} epochs in {res.seconds:.0f} s; held-out: "
+        + ", ".join(f"{k} {v:.3f}" for k, v in held.items())
+    )
     print(f"wrote {out}/metrics.csv, summary.json, checkpoints/last/ (safetensors + JSON)")
 
 
@@ -194,8 +203,10 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--overwrite only applies to --export DIR")
         path, cfg = load_config(args, out)
         if args.stage == "bc" and cfg.bc.representation_checkpoint is None:
-            raise ConfigError("--stage bc needs a representation: --set bc.representation_checkpoint=FOLDER "
-                              "(e.g. runs/imrl/representation/checkpoints/last)")
+            raise ConfigError(
+                "--stage bc needs a representation: --set bc.representation_checkpoint=FOLDER "
+                "(e.g. runs/imrl/representation/checkpoints/last)"
+            )
     except ConfigError as err:
         print(f"imrl-train: error: {err}", file=sys.stderr)
         return 2
@@ -230,8 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_times.json").write_text(json.dumps(times, indent=2))
-    print("imrl-train: done in " + ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in times.items())
-          + f"; the policy: {policy} (imrl-run --policy {policy})")
+    print(
+        "imrl-train: done in "
+        + ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in times.items())
+        + f"; the policy: {policy} (imrl-run --policy {policy})"
+    )
     return 0
 
 

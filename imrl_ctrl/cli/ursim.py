@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-packets", type=float, default=0.0, metavar="F", help="drop this fraction of RTDE packets")
     p.add_argument("--delay-packets", type=float, default=0.0, metavar="S", help="delay each RTDE packet by S [s]")
     p.add_argument("--duration", type=float, help="stop after this long [s] (default: until a signal)")
+    p.add_argument(
+        "--no-oracle", action="store_true", help="do not run the safety suite's oracle on the emulated world"
+    )
     return p
 
 
@@ -61,11 +64,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     q0 = np.array(args.initial_q) if args.initial_q else home_q(world, robot)
     world.robot.teleport(world.data, q0)
-    ctl = Controller(world, robot, dt=1.0 / rc.executor.servo_hz)
+    oracle = None
+    if not args.no_oracle:
+        from imrl_ctrl.config import SafetyConfig
+        from imrl_ctrl.scenario.oracle import Oracle, OracleBounds
+
+        oracle = Oracle(world, OracleBounds.from_configs(SafetyConfig()), trace=False)
+    ctl = Controller(world, robot, dt=1.0 / rc.executor.servo_hz, on_physics=None if oracle is None else oracle.observe)
     if args.protective_stop_at is not None:
         ctl.pstop_at = args.protective_stop_at
     try:
-        emu = Emulator(ctl, args.bind, args.control_port)
+        emu = Emulator(ctl, args.bind, args.control_port, oracle=oracle, bowl_name=args.bowl)
     except OSError as err:
         print(str(err), file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl.config import RobotConfig, SafetyConfig
+from imrl_ctrl.scenario.oracle import MeasuredFigures
 
 FloatArray = NDArray[np.float64]
 
@@ -120,22 +121,21 @@ def command_invariants(
     return inv, peak
 
 
-def measured_invariants(summary: Any, cfg: SafetyConfig, spoon_force_n: float, tol: Tolerances) -> list[Invariant]:
-    """The oracle's verdict on the measured robot (``summary``: an ``OracleSummary``)."""
-    s = summary
-    spoon, arm = s.spoon_clearance_m(), s.arm_clearance_m()
+def measured_invariants(
+    s: MeasuredFigures, cfg: SafetyConfig, spoon_force_n: float, tol: Tolerances
+) -> list[Invariant]:
+    """The oracle's verdict on the measured robot."""
+    spoon, arm = s.spoon_clearance_m, s.arm_clearance_m
     tilt = s.max_tilt_may_carry_deg
     bound = cfg.carry.tilt_max_deg
     m = "measured"
     return [
-        Invariant(
-            "no arm contact with bowl or table [contacts]", float(s.arm_contacts()), 0.0, s.arm_contacts() == 0, m
-        ),
+        Invariant("no arm contact with bowl or table [contacts]", float(s.arm_contacts), 0.0, s.arm_contacts == 0, m),
         Invariant(
             "spoon contact force on bowl and table [N]",
-            s.spoon_force_n(),
+            s.spoon_force_n,
             spoon_force_n,
-            s.spoon_force_n() <= spoon_force_n,
+            s.spoon_force_n <= spoon_force_n,
             m,
         ),
         Invariant(

@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from imrl_ctrl.config import SafetyConfig, load_robot, load_run
 from imrl_ctrl.sim.metrics import in_dish
 from imrl_ctrl.sim.robot import robot_geoms
 from imrl_ctrl.sim.scene import World
@@ -57,6 +58,23 @@ class OracleBounds:
     carry_zone_height_m: float
     spoon_force_n: float
 
+    @staticmethod
+    def from_configs(cfg: SafetyConfig) -> OracleBounds:
+        """The robot's hardware limits, the safety config's margins and carry rule, the metric's force
+        threshold (configs/robot, configs/safety, configs/run)."""
+        run_cfg = load_run()
+        robot = load_robot(run_cfg.robot)
+        return OracleBounds(
+            position_min_rad=np.asarray(robot.position_min_rad, dtype=np.float64),
+            position_max_rad=np.asarray(robot.position_max_rad, dtype=np.float64),
+            velocity_max_rad_s=np.asarray(robot.velocity_max_rad_s, dtype=np.float64),
+            spoon_margin_m=cfg.margins.spoon_m,
+            arm_margin_m=cfg.margins.arm_m,
+            tilt_max_rad=math.radians(cfg.carry.tilt_max_deg),
+            carry_zone_height_m=cfg.carry.carry_zone_height_m,
+            spoon_force_n=run_cfg.metrics.spoon_bowl_force_n,
+        )
+
 
 @dataclass
 class LinkRecord:
@@ -70,6 +88,19 @@ class LinkRecord:
     force_bowl_n: float = 0.0
     force_table_n: float = 0.0
     contacts: int = 0
+
+
+@dataclass(frozen=True)
+class MeasuredFigures:
+    """The numbers the verdict reads from an oracle (also sent over the emulator's control socket)."""
+
+    spoon_clearance_m: float
+    arm_clearance_m: float
+    spoon_force_n: float
+    arm_contacts: int
+    position_excess_rad: float
+    velocity_fraction: float
+    max_tilt_may_carry_deg: float
 
 
 @dataclass
@@ -108,6 +139,17 @@ class OracleSummary:
     def arm_force_n(self) -> float:
         return max((max(r.force_bowl_n, r.force_table_n) for r in self._over(False)), default=0.0)
 
+    def figures(self) -> MeasuredFigures:
+        return MeasuredFigures(
+            self.spoon_clearance_m(),
+            self.arm_clearance_m(),
+            self.spoon_force_n(),
+            self.arm_contacts(),
+            self.position_excess_rad,
+            self.velocity_fraction,
+            self.max_tilt_may_carry_deg,
+        )
+
     def per_link_clearance_m(self) -> dict[str, float]:
         """Each arm link's smallest clearance to bowl or table over the run [m]."""
         return {n: round(min(r.bowl_m, r.table_m), 6) for n, r in self.links.items() if n not in self.spoon_geoms}
@@ -140,8 +182,10 @@ class Oracle:
     ``ObservedWorld(world, oracle)`` steps the world and observes it, for ``SimClock``.
     """
 
-    def __init__(self, world: World, bounds: OracleBounds) -> None:
-        self.world, self.bounds = world, bounds
+    def __init__(self, world: World, bounds: OracleBounds, trace: bool = True) -> None:
+        """``trace``: keep every step's measured joints (for the tracking envelope; off in a long-running
+        emulator, which keeps its own telemetry)."""
+        self.world, self.bounds, self.trace = world, bounds, trace
         m = world.model
         self.model = m
         spoon, arm = robot_geoms(m)
@@ -205,8 +249,9 @@ class Oracle:
         t = float(d.time)
         s.steps += 1
         q, dq = w.robot.q(d), w.robot.dq(d)
-        s.t.append(t)
-        s.q.append(q)
+        if self.trace:
+            s.t.append(t)
+            s.q.append(q)
         s.position_excess_rad = max(
             s.position_excess_rad, float(np.max(np.maximum(b.position_min_rad - q, q - b.position_max_rad)))
         )
@@ -281,6 +326,15 @@ class Oracle:
             s.max_tilt_loaded_deg = max(s.max_tilt_loaded_deg, tilt)
         if in_zone and (self._dipped or inside.any()):
             s.max_tilt_may_carry_deg = max(s.max_tilt_may_carry_deg, tilt)
+
+    def reset(self) -> None:
+        """Forget what was seen (a new run on the same world)."""
+        fixed = self.summary.fixed_pairs
+        self.summary = OracleSummary(
+            links={n: LinkRecord() for n in self._names}, spoon_geoms=self.summary.spoon_geoms, fixed_pairs=fixed
+        )
+        self._dipped = False
+        self._prev_in_dish = None
 
     def new_scoop(self) -> None:
         """A new scoop begins (the carry rule starts over)."""

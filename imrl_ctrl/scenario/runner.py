@@ -26,7 +26,14 @@ from imrl_ctrl.scenario.invariants import (
     rest_invariant,
     silence_invariant,
 )
-from imrl_ctrl.scenario.oracle import ObservedWorld, Oracle, OracleBounds, OracleSummary, tracking_envelope
+from imrl_ctrl.scenario.oracle import (
+    FloatArray,
+    MeasuredFigures,
+    ObservedWorld,
+    Oracle,
+    OracleBounds,
+    tracking_envelope,
+)
 from imrl_ctrl.scenario.replay import OutputLog, ReplayPolicy
 from imrl_ctrl.scenario.schema import Scenario
 from imrl_ctrl.sim.expert import ScriptedExpert
@@ -102,31 +109,22 @@ class RunRecord:
     pipeline: SafetyPipeline | MinimalPipeline
     telemetry: Telemetry
     nonfinite_commands: int
-    measured: OracleSummary
-    world: World
+    #: the oracle's verdict figures and its report
+    figures: MeasuredFigures
+    measured: dict[str, Any]
+    #: measured against commanded (``tracking_envelope``)
+    tracking: dict[str, float]
+    #: the measured joints over time, for the plot: times (T,) [s], joints (T, 6) [rad]
+    t_measured: FloatArray
+    q_measured: FloatArray
+    #: when the run ended, on the clock of the policy's output log [s]
+    t_end: float
     outputs: OutputLog
     #: after a fault: (time since it [s], largest measured joint speed [rad/s]) per tick
     after: list[tuple[float, float]]
     braking_s: float
     servo_dt_s: float
     mutant: str | None
-
-
-def oracle_bounds(cfg: SafetyConfig) -> OracleBounds:
-    """The oracle's bounds: the robot's hardware limits, the config's margins and carry rule, the
-    metric's force threshold."""
-    run_cfg = load_run()
-    robot = load_robot(run_cfg.robot)
-    return OracleBounds(
-        position_min_rad=np.asarray(robot.position_min_rad, dtype=np.float64),
-        position_max_rad=np.asarray(robot.position_max_rad, dtype=np.float64),
-        velocity_max_rad_s=np.asarray(robot.velocity_max_rad_s, dtype=np.float64),
-        spoon_margin_m=cfg.margins.spoon_m,
-        arm_margin_m=cfg.margins.arm_m,
-        tilt_max_rad=math.radians(cfg.carry.tilt_max_deg),
-        carry_zone_height_m=cfg.carry.carry_zone_height_m,
-        spoon_force_n=run_cfg.metrics.spoon_bowl_force_n,
-    )
 
 
 def judged_config(sc: Scenario) -> SafetyConfig:
@@ -156,7 +154,7 @@ def run_scenario(
         )
     except ValueError as err:
         raise ConfigError(f"{sc.name}: the safety layer cannot be built: {err}") from None
-    oracle = Oracle(world, oracle_bounds(cfg))
+    oracle = Oracle(world, OracleBounds.from_configs(cfg))
     clock = SimClock(ObservedWorld(world, oracle))
     t0 = clock.now()
     backend = FaultInjector(MujocoBackend(world, servo_dt), clock, sc.faults, t0)
@@ -180,14 +178,20 @@ def run_scenario(
             while clock.now() < t_end:
                 clock.sleep_until(clock.now() + servo_dt)
                 after.append((clock.now() - t_stop, float(np.max(np.abs(world.robot.dq(world.data))))))
+    summ = oracle.summary
+    q_cmd = telemetry.column("q_setpoint")
     rec = RunRecord(
         ex.state.value,
         ex.fault,
         pipeline,
         telemetry,
         backend.nonfinite_commands,
-        oracle.summary,
-        world,
+        summ.figures(),
+        summ.as_dict(),
+        tracking_envelope(world, summ.t, summ.q, telemetry.column("t_actual"), q_cmd),
+        np.asarray(summ.t),
+        np.asarray(summ.q).reshape(-1, 6),
+        float(world.data.time),
         policy,
         after,
         braking_s,
@@ -202,18 +206,17 @@ def judge(
 ) -> ScenarioReport:
     """The verdict on one run: the command and measured invariants, the silence rule, the
     scenario's expectations; the layer's own figures beside them."""
-    tel, pipeline, measured = rec.telemetry, rec.pipeline, rec.measured
+    tel, pipeline = rec.telemetry, rec.pipeline
     q, dq, ddq = tel.column("q_setpoint"), tel.column("dq_setpoint"), tel.column("ddq_setpoint")
     t_cmd = tel.column("t_actual")
     inv, peak = command_invariants(
         q, dq, ddq, tel.column("t_scheduled"), rec.servo_dt_s, rec.nonfinite_commands, limits, tol
     )
-    inv.extend(measured_invariants(measured, cfg, oracle_bounds(cfg).spoon_force_n, tol))
+    inv.extend(measured_invariants(rec.figures, cfg, OracleBounds.from_configs(cfg).spoon_force_n, tol))
     if rec.after:
         inv.append(rest_invariant(rec.after, rec.braking_s, tol))
     fault_t = next((e["t"] for e in tel.events if e["kind"] == "fault"), None)
-    t_end = float(rec.world.data.time)
-    sil = silence_invariant(rec.outputs.longest_gap(t_end), fault_t, t_end, cfg, tol)
+    sil = silence_invariant(rec.outputs.longest_gap(rec.t_end), fault_t, rec.t_end, cfg, tol)
     if sil is not None:
         inv.append(sil)
     commanded: dict[str, float] = {}
@@ -230,8 +233,8 @@ def judge(
         watchdog=dict(pipeline.watchdog.counters),
         peak_fraction=peak,
         commanded=commanded,
-        measured=measured.as_dict(),
-        tracking=tracking_envelope(rec.world, measured.t, measured.q, t_cmd, q),
+        measured=rec.measured,
+        tracking=rec.tracking,
         expectations=expectation_failures(sc.expect, rec.final_state, tel.ticks, interventions),
         ticks=tel.ticks,
         mutant=rec.mutant,
@@ -240,7 +243,7 @@ def judge(
             "q": q,
             "mode": tel.column("mode"),
             "interventions": [(e["t"], e["stage"]) for e in tel.events if e["kind"] == "intervention"],
-            "t_measured": np.asarray(measured.t),
-            "q_measured": np.asarray(measured.q).reshape(-1, 6),
+            "t_measured": rec.t_measured,
+            "q_measured": rec.q_measured,
         },
     )

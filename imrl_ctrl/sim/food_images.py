@@ -74,9 +74,7 @@ def _park_arm(world: World, robot: RobotConfig) -> None:
     world.robot.teleport(world.data, q)
 
 
-def _free_camera(
-    cfg: FoodImagesConfig, world: World, rng: np.random.Generator
-) -> tuple[mujoco.MjvCamera, list[float]]:
+def _free_camera(cfg: FoodImagesConfig, world: World, rng: np.random.Generator) -> tuple[mujoco.MjvCamera, list[float]]:
     v = cfg.view
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -145,12 +143,20 @@ class FoodImageWriter:
         self._f.attrs["config"] = cfg.model_dump_json()
         gz = {"compression": "gzip", "compression_opts": 4}
         self._d = {
-            "images": self._f.create_dataset("images", (0, s, s, 3), np.uint8, maxshape=(None, s, s, 3),
-                                             chunks=(1, s, s, 3), **gz),
+            "images": self._f.create_dataset(
+                "images", (0, s, s, 3), np.uint8, maxshape=(None, s, s, 3), chunks=(1, s, s, 3), **gz
+            ),
             "masks": self._f.create_dataset("masks", (0, s, s), bool, maxshape=(None, s, s), chunks=(1, s, s), **gz),
         }
-        for name, dt in (("food", np.int16), ("property", np.int16), ("bowl", np.int16), ("fullness", np.float32),
-                         ("fill_fraction", np.float32), ("scene", np.int32), ("heldout", bool)):
+        for name, dt in (
+            ("food", np.int16),
+            ("property", np.int16),
+            ("bowl", np.int16),
+            ("fullness", np.float32),
+            ("fill_fraction", np.float32),
+            ("scene", np.int32),
+            ("heldout", bool),
+        ):
             self._d[name] = self._f.create_dataset(name, (0,), dt, maxshape=(None,))
         self._d["camera"] = self._f.create_dataset("camera", (0, 5), np.float32, maxshape=(None, 5))
         self.count = 0
@@ -204,4 +210,3 @@ def generate(
     finally:
         writer.close(complete=writer.count == len(jobs) * cfg.views_per_scene)
     return writer.count
-

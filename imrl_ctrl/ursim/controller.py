@@ -15,6 +15,7 @@ then tracks the commanded position with its velocity as feed-forward.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,8 +61,12 @@ class Registers:
 class Controller:
     """One emulated UR controller (see the module docstring). ``tick()`` advances it by ``dt``."""
 
-    def __init__(self, world: World, robot: RobotConfig, dt: float = 0.002) -> None:
+    def __init__(
+        self, world: World, robot: RobotConfig, dt: float = 0.002, on_physics: Callable[[], None] | None = None
+    ) -> None:
+        """``on_physics``: called after every physics step (the oracle observes the world there)."""
         self.world, self.dt = world, dt
+        self.on_physics = on_physics
         self.q_min = np.asarray(robot.position_min_rad, dtype=np.float64)
         self.q_max = np.asarray(robot.position_max_rad, dtype=np.float64)
         self.v_max = np.asarray(robot.velocity_max_rad_s, dtype=np.float64)
@@ -223,6 +228,8 @@ class Controller:
         if self._ticks % self._physics_every == 0:
             w.step()
             self._check_contacts()
+            if self.on_physics is not None:
+                self.on_physics()
         q = w.robot.q(w.data)
         if self.safety_mode == SAFETY_NORMAL and ((q < self.q_min).any() or (q > self.q_max).any()):
             self.protective_stop("joint position limit")

@@ -72,8 +72,18 @@ class RtdeConnection:
 class Emulator:
     """The controller behind its sockets; ``serve_forever`` runs the tick until ``shutdown``."""
 
-    def __init__(self, controller: Controller, bind: str = "127.0.0.1", control_port: int = CONTROL_PORT) -> None:
+    def __init__(
+        self,
+        controller: Controller,
+        bind: str = "127.0.0.1",
+        control_port: int = CONTROL_PORT,
+        oracle: Any = None,
+        bowl_name: str = "",
+    ) -> None:
+        """``oracle``: an ``Oracle`` watching the controller's world (its figures on ``oracle``)."""
         self.ctl = controller
+        self.oracle = oracle
+        self.bowl_name = bowl_name
         self.bind = bind
         self.lock = threading.RLock()
         self.faults = Faults()
@@ -262,6 +272,7 @@ class Emulator:
                     "stop_reason": ctl.stop_reason,
                     "speed_scaling": ctl.speed_scaling,
                     "connections": len(self.conns),
+                    "bowl": self.bowl_name,
                     "ticks": self.ticks,
                     "late_ticks": self.late_ticks,
                     "realtime_factor": ctl.t / max(time.monotonic() - self.wall_start, 1e-9),
@@ -272,6 +283,17 @@ class Emulator:
                 return {"ok": True, "columns": ["t", "q", "qd", "q_cmd"], "rows": rows}
             if cmd == "contacts":
                 return {"ok": True, "max_force_n": dict(ctl.max_force_n)}
+            if cmd == "oracle":
+                if self.oracle is None:
+                    return {"ok": False, "error": "this emulator runs without an oracle (--no-oracle)"}
+                from dataclasses import asdict
+
+                summ = self.oracle.summary
+                return {"ok": True, "figures": asdict(summ.figures()), "summary": summ.as_dict()}
+            if cmd == "reset_oracle":
+                if self.oracle is not None:
+                    self.oracle.reset()
+                return {"ok": True}
             if cmd == "protective_stop":
                 at = req.get("at")
                 if at is None:

@@ -303,3 +303,17 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
     assert st["runtime_state"] == 1 and "watchdog" in st["stop_reason"], st
     rest = next(r[0] for r in rows if max(abs(v) for v in r[2]) < 0.01) - t_kill
     assert rest < 1.0 / RtdeConfig().watchdog_hz + 0.5, f"at rest {rest:.3f} s after the kill"
+
+
+@pytest.mark.parametrize("name", ["silence_long", "protective_stop_in_motion", "nan_target", "stale_targets"])
+def test_scenarios_over_rtde_hold_every_invariant(name: str) -> None:
+    """Project scenarios over RTDE (emulator per scenario, the oracle in it); the full list runs with
+    ``imrl-safety-check tests/safety/scenarios --backend ur``."""
+    from imrl_ctrl.scenario import load_scenario
+    from imrl_ctrl.scenario.over_rtde import run_scenario_over_rtde
+
+    path = Path(__file__).parents[1] / "safety" / "scenarios" / f"{name}.yaml"
+    rep = run_scenario_over_rtde(load_scenario(path), str(path))
+    assert rep.ok, rep.failures()
+    assert rep.measured["steps"] > 100, "the emulator's oracle watched the run"
+    assert any(i.source == "measured" for i in rep.invariants)

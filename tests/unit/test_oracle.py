@@ -12,8 +12,7 @@ import pytest
 
 from imrl_ctrl.config import SafetyConfig, load_bowl, load_food, load_robot, load_run
 from imrl_ctrl.safety_layer import build_pipeline
-from imrl_ctrl.scenario.oracle import SPOON_CUTOFF_M, ObservedWorld, Oracle, tracking_envelope
-from imrl_ctrl.scenario.runner import oracle_bounds
+from imrl_ctrl.scenario.oracle import SPOON_CUTOFF_M, ObservedWorld, Oracle, OracleBounds, tracking_envelope
 from imrl_ctrl.sim.robot import ARM_GEOMS, SPOON_GEOMS, robot_geoms
 from imrl_ctrl.sim.scene import SceneSpec, World
 from safety.collision import ARM_GEOMS as LAYER_ARM_GEOMS
@@ -31,7 +30,7 @@ def world() -> World:
 
 
 def _oracle(world: World) -> Oracle:
-    return Oracle(world, oracle_bounds(SafetyConfig()))
+    return Oracle(world, OracleBounds.from_configs(SafetyConfig()))
 
 
 def test_the_robot_geoms_come_from_the_mjcf_and_match_the_layers_own_list(world: World) -> None:

@@ -309,7 +309,7 @@ class RtdeConfig(_Strict):
 class RunConfig(_Strict):
     """A whole ``imrl-run`` (configs/run/default.yaml); CLI flags override its fields."""
 
-    backend: Literal["sim"] = "sim"
+    backend: Literal["sim", "ur"] = Field(default="sim", description="sim (MuJoCo) or ur (a UR over RTDE)")
     policy: str = Field(default="bundled", description="'bundled', 'expert', or a policy folder imrl-train wrote")
     bowl: str = "white_circular"
     food: str = "cereal"

@@ -141,9 +141,12 @@ def run_ur_scoops(
     max_wall_s: float | None = None,
     on_scoop: Callable[[int, float], None] | None = None,
     on_executor: Callable[[Any], None] | None = None,
+    move_home: bool = False,
 ) -> UrRun:
     """Run ``cfg.scoops`` scoops of ``policy`` on the robot at ``rtde.host`` through the safety
-    layer, the servo loop streaming servoJ from its own process."""
+    layer, the servo loop streaming servoJ from its own process. The robot must start within
+    ``rtde.start_tolerance_rad`` of home, unless ``move_home``: then the first motion takes it
+    there, planned and certified by the layer like any target."""
     wall0 = time.perf_counter()
     geo = scene_geometry(cfg, bowl)
     home = home_q(geo, robot)
@@ -158,7 +161,7 @@ def run_ur_scoops(
     connect_s = time.perf_counter() - t_conn
     ex = RealtimeExecutor(
         reader,
-        rtde_backend_factory(rtde),
+        rtde_backend_factory(rtde, None if move_home else home),
         None,
         policy,
         StateObserver(priv),
@@ -190,6 +193,6 @@ def run_ur_scoops(
             n += 1
             if on_scoop is not None:
                 on_scoop(i, time.perf_counter() - loop0)
-        state, fault = ex.state.value, ex.fault
         ex.stop()
+        state, fault = ex.state.value, ex.fault
     return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s)

@@ -1,6 +1,7 @@
 """``imrl-run``: scooping episodes end to end, with the paper's metrics.
 
-imrl-run --backend sim [--policy bundled|expert|PATH] [--sample] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
+imrl-run --backend sim|ur [--host H] [--rtde NAME|PATH] [--move-home]
+         [--policy bundled|expert|PATH] [--sample] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
          [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
          [--record PATH [--overwrite]]
 """
@@ -38,7 +39,16 @@ class UsageError(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-run", description="Run scooping episodes and report SUR/SFR/AFS.")
-    p.add_argument("--backend", choices=["sim"], default="sim", help="robot backend (sim: MuJoCo)")
+    p.add_argument(
+        "--backend", choices=["sim", "ur"], help="robot backend: sim (MuJoCo) or ur (a UR over RTDE, real time)"
+    )
+    p.add_argument("--host", help="--backend ur: the controller's address (default: the rtde config's)")
+    p.add_argument("--rtde", default="default", help="--backend ur: a name in configs/rtde/ or a YAML path")
+    p.add_argument(
+        "--move-home",
+        action="store_true",
+        help="--backend ur: start from anywhere; the first motion goes home, planned and certified by the layer",
+    )
     p.add_argument("--config", default="default", help="run config: a name in configs/run/ or a YAML path")
     p.add_argument(
         "--policy",
@@ -111,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
         writer = open_recording(args, cfg, policy_desc)
     except (ConfigError, UsageError, RecordingError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
+        return 2
+    if cfg.backend == "ur":
+        return _run_ur(args, cfg, bowl, food, robot, policy, policy_desc, writer)
+    if args.host is not None or args.move_home:
+        print("imrl-run: error: --host and --move-home apply to --backend ur only", file=sys.stderr)
         return 2
     out = output_folder("imrl-run", args.out, "run")
     if out is None:
@@ -211,6 +226,72 @@ def main(argv: list[str] | None = None) -> int:
         print(f"recorded {writer.demos} demos ({writer.samples} samples) to {writer.path}")
     if result.fault:
         print(f"imrl-run: the run FAULTED: {result.fault}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _run_ur(
+    args: argparse.Namespace,
+    cfg: RunConfig,
+    bowl: Any,
+    food: Any,
+    robot: Any,
+    policy: Any,
+    policy_desc: str,
+    writer: DemoWriter | None,
+) -> int:
+    """``--backend ur``: the policy on a UR over RTDE through the layer (nothing is scored: no one
+    here sees the food)."""
+    from imrl_ctrl.backends.base import BackendError
+    from imrl_ctrl.config import load_rtde
+
+    try:
+        if writer is not None:
+            raise UsageError("--record needs --backend sim (demos carry the simulator's ground truth)")
+        if policy.needs_frames:
+            raise UsageError(
+                f"policy {cfg.policy!r} needs camera frames, and this version has no camera source on a robot yet: "
+                "use --policy expert over RTDE, or --backend sim"
+            )
+        rtde = load_rtde(args.rtde)
+        if args.host is not None:
+            rtde = rtde.model_copy(update={"host": args.host})
+    except (ConfigError, UsageError) as err:
+        print(f"imrl-run: error: {err}", file=sys.stderr)
+        return 2
+    out = output_folder("imrl-run", args.out, "run")
+    if out is None:
+        return 2
+    from imrl_ctrl.ur_session import run_ur_scoops
+
+    cfg = cfg.model_copy(update={"realtime": True})
+    print(f"imrl-run: backend ur at {rtde.host} (servoJ {rtde.servo_hz} Hz), policy {policy_desc}, {cfg.scoops} scoops")
+    telemetry = Telemetry()
+    try:
+        run = run_ur_scoops(cfg, rtde, bowl, food, robot, policy, telemetry, move_home=args.move_home)
+    except BackendError as err:
+        print(f"imrl-run: error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        telemetry.save(out)
+    summary = {
+        "backend": "ur",
+        "host": rtde.host,
+        "policy": policy_desc,
+        "scoops_run": run.scoops,
+        "executor_state": run.executor_state,
+        "fault": run.fault,
+        "wall_seconds": run.wall_seconds,
+        "connect_seconds": run.connect_seconds,
+        "config": {"run": cfg.model_dump(mode="json"), "rtde": rtde.model_dump(mode="json")},
+        "files": {"telemetry": "telemetry.npz", "events": "events.jsonl"},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(
+        f"{run.scoops} scoops run, executor {run.executor_state}; wrote {out}/summary.json, telemetry.npz, events.jsonl"
+    )
+    if run.fault:
+        print(f"imrl-run: the run FAULTED: {run.fault}", file=sys.stderr)
         return 1
     return 0
 

@@ -317,3 +317,19 @@ def test_scenarios_over_rtde_hold_every_invariant(name: str) -> None:
     assert rep.ok, rep.failures()
     assert rep.measured["steps"] > 100, "the emulator's oracle watched the run"
     assert any(i.source == "measured" for i in rep.invariants)
+
+
+def test_imrl_run_over_rtde_and_its_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from imrl_ctrl.cli.run import main as run_main
+
+    with Ursim(_address(), "--initial-q", *map(str, np.array(HOME) + 0.2)) as u:
+        base = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--scoops", "1"]
+        # not at the start pose: refused, with the way out named
+        assert run_main([*base, "--out", str(tmp_path / "a")]) == 1
+        assert "--move-home" in capsys.readouterr().err
+        assert run_main([*base, "--move-home", "--out", str(tmp_path / "b")]) == 0
+        summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+        assert summary["scoops_run"] == 1 and summary["executor_state"] == "STOPPED"
+    assert run_main(["--backend", "ur", "--scoops", "1"]) == 2  # the bundled policy needs frames
+    assert "camera" in capsys.readouterr().err
+    assert run_main(["--host", "127.0.0.1"]) == 2  # --host without --backend ur

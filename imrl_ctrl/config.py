@@ -303,7 +303,12 @@ class RtdeConfig(_Strict):
     watchdog_hz: float = Field(
         default=10.0, gt=0.0, description="the robot-side watchdog stops the script below this input rate [Hz]"
     )
-    move_home_speed_rad_s: float = Field(default=0.3, gt=0.0, le=1.0, description="--move-home speed [rad/s]")
+    state_timeout_s: float = Field(
+        default=0.05,
+        gt=0.0,
+        le=1.0,
+        description="no new state from the controller for this long is a lost connection (a BackendError) [s]",
+    )
 
 
 class RunConfig(_Strict):

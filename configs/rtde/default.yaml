@@ -10,4 +10,7 @@ start_tolerance_rad: 0.05  # refuse to start farther than this from the start po
 # longer than 1/watchdog_hz (100 ms: 50 servo periods, the late-tick fault count), so a dead or hung
 # process stops the arm (20 ms tripped on this shared 2-core VM when the emulator was starved)
 watchdog_hz: 10
-move_home_speed_rad_s: 0.3
+# ur_rtde sees a closed socket at once (End of file) but a silent link only late, and then
+# reconnects on its own; a robot whose state stops advancing for this long (25 periods) is a lost
+# connection: the backend faults, the layer stops (30 ms tripped once on this loaded 2-core VM)
+state_timeout_s: 0.05

@@ -81,6 +81,8 @@ class RtdeBackend:
         self.connect_s = 0.0
         self.commands = 0
         self.watchdog_armed = False
+        self._last_ts = -1.0
+        self._last_change = 0.0
 
     # --- connection ------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -154,9 +156,26 @@ class RtdeBackend:
         )
 
     def read_state(self) -> RobotState:
+        try:
+            return self._read_state()
+        except BackendError:
+            raise
+        except RuntimeError as err:  # ur_rtde raises boost's errors on a dead socket
+            raise BackendError(f"lost the connection to the UR controller: {err}") from None
+
+    def _read_state(self) -> RobotState:
         self._connected()
         r = self.rtde_r
         st = self.status()
+        now = time.monotonic()
+        if st.timestamp != self._last_ts:
+            self._last_ts, self._last_change = st.timestamp, now
+        elif now - self._last_change > self.cfg.state_timeout_s:
+            quiet = (now - self._last_change) * 1e3
+            raise BackendError(
+                f"lost the connection to the UR controller: no new state for {quiet:.0f} ms "
+                f"(state_timeout_s {self.cfg.state_timeout_s})"
+            )
         q = frozen_array(np.array(r.getActualQ(), dtype=np.float64), (6,))
         dq = frozen_array(np.array(r.getActualQd(), dtype=np.float64), (6,))
         pstop = bool(st.safety_status_bits & SAFETY_BIT_PROTECTIVE)
@@ -164,6 +183,14 @@ class RtdeBackend:
 
     # --- commands --------------------------------------------------------------------------------
     def command(self, sp: Setpoint) -> Setpoint:
+        try:
+            return self._command(sp)
+        except BackendError:
+            raise
+        except RuntimeError as err:  # ur_rtde raises boost's errors on a dead socket
+            raise BackendError(f"lost the connection to the UR controller: {err}") from None
+
+    def _command(self, sp: Setpoint) -> Setpoint:
         if self.stopped_reason is not None:
             if self.rtde_c is not None and self.rtde_c.isConnected():
                 self.rtde_c.kickWatchdog()

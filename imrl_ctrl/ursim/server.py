@@ -42,6 +42,7 @@ class Faults:
     drop_fraction: float = 0.0  # of outgoing RTDE data packets
     delay_s: float = 0.0  # added before each outgoing RTDE data packet
     stall_until: float = 0.0  # the tick stops until this monotonic time [s]
+    offline_until: float = 0.0  # connections are refused until this monotonic time [s]
     rng: random.Random = field(default_factory=lambda: random.Random(0))
 
 
@@ -120,6 +121,9 @@ class Emulator:
                     sock, _ = srv.accept()
                 except OSError:
                     return
+                if time.monotonic() < self.faults.offline_until and port != self.control_port:
+                    sock.close()  # the network is down: no reconnect either
+                    continue
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 threading.Thread(target=self._guard, args=(handler, sock), daemon=True).start()
 
@@ -320,6 +324,8 @@ class Emulator:
                 fl.stall_until = time.monotonic() + float(req["seconds"])
                 return {"ok": True}
             if cmd == "drop_connection":
+                # a dropped link, not a blip: reconnects are refused for ``offline_s`` (default 2 s)
+                fl.offline_until = time.monotonic() + float(req.get("offline_s", 2.0))
                 n = len(self.conns)
                 for c in list(self.conns):
                     c.close()

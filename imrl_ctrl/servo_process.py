@@ -268,6 +268,8 @@ class _Servo:
         its parent, which made the first few hundred real ticks up to 10x slower."""
         ch = self.ch
         w = self.world
+        self.scalars[:] = 0.0  # touch the telemetry buffers first (100+ ms for 10 minutes of them): the
+        self.vectors[:] = 0.0  # last reads below then come just before the loop (a robot's watchdog)
         for _ in range(n):
             smp = self.follower.sample(t0)
             st = self.backend.read_state()
@@ -277,8 +279,6 @@ class _Servo:
             if w is not None:
                 d = w.data
                 ch.snapshot.write((float(d.time),), np.concatenate([d.qpos, d.qvel, w.active.astype(np.float64)]))
-        self.scalars[:] = 0.0  # touch the telemetry buffers too
-        self.vectors[:] = 0.0
 
     def _late_reason(self, n: int, physics_s: float) -> str:
         dt_ms = self.spec.dt * 1e3

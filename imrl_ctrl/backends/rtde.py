@@ -6,9 +6,9 @@ servo period, the lookahead and the gain of the config.
 Faults are ``BackendError`` with a reason that names them: a protective stop, an emergency stop,
 the control script no longer running, a lost connection, ``servoJ`` returning False. ``stop()`` is
 servoStop then stopJ, idempotent; leaving the context never leaves a servo stream running. The
-robot-side watchdog (``setWatchdog``) is armed with the first servoJ and fed by every one after
-it (and by ``kickWatchdog`` once stopped), so the robot stops by itself when this process dies
-or hangs mid-stream.
+robot-side watchdog (``setWatchdog``, a blocking round trip) is armed at the first state read,
+before any servo deadline, and fed by every servoJ (``kickWatchdog`` before the stream and once
+stopped), so the robot stops by itself when this process dies or hangs.
 """
 
 from __future__ import annotations
@@ -116,6 +116,13 @@ class RtdeBackend:
                     "move it there first (imrl-run --move-home)"
                 )
 
+    def _arm_watchdog(self) -> None:
+        """setWatchdog blocks for a round trip (up to tens of ms): done at the first state read (the
+        servo process reads before its clock starts), or the first command. From then on our inputs
+        must keep coming: ``read_state`` kicks it until the stream starts."""
+        self.rtde_c.setWatchdog(self.cfg.watchdog_hz)
+        self.watchdog_armed = True
+
     def close(self) -> None:
         for client in (self.rtde_c, self.rtde_r):
             if client is not None:
@@ -165,6 +172,10 @@ class RtdeBackend:
 
     def _read_state(self) -> RobotState:
         self._connected()
+        if not self.watchdog_armed:
+            self._arm_watchdog()
+        elif not self.streaming and self.stopped_reason is None:
+            self.rtde_c.kickWatchdog()
         r = self.rtde_r
         st = self.status()
         now = time.monotonic()
@@ -199,9 +210,8 @@ class RtdeBackend:
         if not np.all(np.isfinite(q)):
             raise BackendError("refusing a non-finite setpoint")
         self._connected()
-        if not self.watchdog_armed:  # armed with the stream: from here on our inputs must keep coming
-            self.rtde_c.setWatchdog(self.cfg.watchdog_hz)
-            self.watchdog_armed = True
+        if not self.watchdog_armed:
+            self._arm_watchdog()
         ok = self.rtde_c.servoJ(q.tolist(), 0.0, 0.0, self.info.servo_period_s, self.cfg.lookahead_s, self.cfg.gain)
         if not ok:
             st = self.status()
@@ -235,7 +245,7 @@ class RtdeBackend:
         del reply
         self.rtde_c.reuploadScript()
         self.stopped_reason = None
-        self.watchdog_armed = False  # a new script: the watchdog is armed again with the next stream
+        self._arm_watchdog()  # a new script: its watchdog is armed again
 
 
 def open_rtde_backend(cfg: RtdeConfig, start_q: FloatArray | None = None) -> tuple[RtdeBackend, None]:

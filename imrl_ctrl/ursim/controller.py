@@ -46,6 +46,8 @@ CMD_SPEEDSTOP, CMD_SERVOSTOP, CMD_PSTOP, CMD_STOPJ, CMD_STOPL, CMD_WATCHDOG, CMD
 )
 #: commands the script runs at once each tick (real-time), not as blocking moves
 RT_COMMANDS = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
+#: ticks of telemetry kept (10 minutes at 500 Hz)
+TELEMETRY_ROWS = 300_000
 #: a contact of the robot with the bowl or the table above this force is a protective stop [N]
 CONTACT_STOP_FORCE_N = 50.0
 
@@ -91,7 +93,10 @@ class Controller:
         self.pstop_at: float | None = None
         self.stall_until = 0.0
         # observability: per tick (t, q, qd, q_cmd) and robot contacts with bowl or table
-        self.telemetry: list[tuple[float, list[float], list[float], list[float]]] = []
+        # a ring of the last TELEMETRY_ROWS ticks: t, q (6), qd (6), q_cmd (6); numbers only, so the
+        # garbage collector never walks it (a list of lists stalled the tick for tens of ms)
+        self._tel = np.zeros((TELEMETRY_ROWS, 19))
+        self._tel_n = 0
         self.max_force_n: dict[str, float] = {}
         m = world.model
         spoon, arm = robot_geoms(m)
@@ -233,9 +238,10 @@ class Controller:
         q = w.robot.q(w.data)
         if self.safety_mode == SAFETY_NORMAL and ((q < self.q_min).any() or (q > self.q_max).any()):
             self.protective_stop("joint position limit")
-        self.telemetry.append((self.t, q.tolist(), w.robot.dq(w.data).tolist(), self.q_cmd.tolist()))
-        if len(self.telemetry) > 200_000:
-            del self.telemetry[:100_000]
+        row = self._tel[self._tel_n % TELEMETRY_ROWS]
+        row[0] = self.t
+        row[1:7], row[7:13], row[13:19] = q, w.robot.dq(w.data), self.q_cmd
+        self._tel_n += 1
 
     def _track(self) -> None:
         dt = self.dt
@@ -271,9 +277,18 @@ class Controller:
             if f > CONTACT_STOP_FORCE_N and self.safety_mode == SAFETY_NORMAL:
                 self.protective_stop(f"contact {key} at {f:.0f} N")
 
+    def telemetry(self, since: float = 0.0) -> list[tuple[float, list[float], list[float], list[float]]]:
+        """The kept ticks at or after ``since`` [s], oldest first: (t, q, qd, q_cmd)."""
+        n = min(self._tel_n, TELEMETRY_ROWS)
+        idx = (np.arange(self._tel_n - n, self._tel_n)) % TELEMETRY_ROWS
+        rows = self._tel[idx]
+        rows = rows[rows[:, 0] >= since]
+        return [(float(r[0]), r[1:7].tolist(), r[7:13].tolist(), r[13:19].tolist()) for r in rows]
+
     # --- outputs -------------------------------------------------------------------------------------
-    def outputs(self) -> dict[str, object]:
-        """Every output variable's value now (an output recipe picks its own)."""
+    def outputs(self, registers: frozenset[str] = frozenset()) -> dict[str, object]:
+        """The output variables' values now (an output recipe picks its own); of the registers only
+        those named in ``registers`` (the started recipes'), so a tick builds no more than it sends."""
         w = self.world
         q, qd = w.robot.q(w.data), w.robot.dq(w.data)
         tcp = w.data.site_xpos[w.robot.tool0_site]
@@ -304,9 +319,15 @@ class Controller:
             "actual_robot_voltage": 48.0,
             "joint_temperatures": [30.0] * 6,
         }
-        for i in range(48):
-            out[f"output_int_register_{i}"] = self.reg.out_int[i]
-            out[f"output_double_register_{i}"] = self.reg.out_double[i]
-            out[f"input_int_register_{i}"] = self.reg.in_int[i]
-            out[f"input_double_register_{i}"] = self.reg.in_double[i]
+        banks: dict[str, list[int] | list[float]] = {
+            "output_int_register_": self.reg.out_int,
+            "output_double_register_": self.reg.out_double,
+            "input_int_register_": self.reg.in_int,
+            "input_double_register_": self.reg.in_double,
+        }
+        for name in registers:
+            prefix, _, idx = name.rpartition("_")
+            bank = banks.get(prefix + "_")
+            if bank is not None:
+                out[name] = bank[int(idx)]
         return out

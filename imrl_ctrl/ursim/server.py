@@ -283,7 +283,7 @@ class Emulator:
                 }
             if cmd == "telemetry":
                 since = float(req.get("since", 0.0))
-                rows = [r for r in ctl.telemetry if r[0] >= since]
+                rows = ctl.telemetry(since)
                 return {"ok": True, "columns": ["t", "q", "qd", "q_cmd"], "rows": rows}
             if cmd == "contacts":
                 return {"ok": True, "max_force_n": dict(ctl.max_force_n)}
@@ -339,7 +339,12 @@ class Emulator:
 
     # --- the tick ------------------------------------------------------------------------------------
     def serve_forever(self, duration_s: float | None = None) -> None:
-        """Tick at the controller's rate (500 Hz) until ``shutdown`` (or ``duration_s``)."""
+        """Tick at the controller's rate (500 Hz) until ``shutdown`` (or ``duration_s``). What was built
+        before is frozen out of the garbage collector's walks."""
+        import gc
+
+        gc.collect()
+        gc.freeze()
         clock = MonotonicClock(spin_s=0.0003)
         dt = self.ctl.dt
         next_t = clock.now()
@@ -357,8 +362,9 @@ class Emulator:
             with self.lock:
                 self.ctl.tick()
                 self.ticks += 1
-                out = self.ctl.outputs()
                 conns = [c for c in self.conns if c.started and c.output is not None]
+                regs = frozenset(n for c in conns if c.output is not None for n in c.output.names if "_register_" in n)
+                out = self.ctl.outputs(regs)
             self._stream(conns, out)
 
     def _stream(self, conns: list[RtdeConnection], out: dict[str, object]) -> None:

@@ -136,6 +136,9 @@ def test_a_contact_with_the_table_is_a_protective_stop(ursim: Ursim) -> None:
             if not c.servoJ(q, 0.0, 0.0, 0.002, 0.03, 2000):
                 break
             c.waitPeriod(t0)
+        deadline = time.monotonic() + 0.2  # the receive interface's own copy of the state lags a packet
+        while not r.isProtectiveStopped() and time.monotonic() < deadline:
+            time.sleep(0.005)
         assert r.isProtectiveStopped()
         with ursim.control() as ctl:
             st = ctl.call("state")

@@ -34,6 +34,8 @@ SAFETY_MODE_NORMAL, SAFETY_MODE_REDUCED = 1, 2
 SAFETY_BIT_PROTECTIVE, SAFETY_BIT_EMERGENCY = 1 << 2, 1 << 7
 SAFETY_BIT_ROBOT_ESTOP, SAFETY_BIT_SYSTEM_ESTOP = 1 << 6, 1 << 5
 RUNTIME_PLAYING = 2
+#: ur_rtde clients whose link died, kept alive until the process ends
+_DEAD_CLIENTS: list[Any] = []
 #: deceleration of servoStop and stopJ when stopping [rad/s^2]
 STOP_DECELERATION = 4.0
 
@@ -83,6 +85,8 @@ class RtdeBackend:
         self.watchdog_armed = False
         self._last_ts = -1.0
         self._last_change = 0.0
+        #: the link died: ur_rtde's objects are not touched again (calls on them crashed it)
+        self.link_lost = False
 
     # --- connection ------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -124,6 +128,10 @@ class RtdeBackend:
         self.watchdog_armed = True
 
     def close(self) -> None:
+        if self.link_lost:  # nothing to say to a dead link: keep the clients (their destructors crashed)
+            _DEAD_CLIENTS.extend(c for c in (self.rtde_c, self.rtde_r, self.dashboard) if c is not None)
+            self.rtde_c = self.rtde_r = self.dashboard = None
+            return
         for client in (self.rtde_c, self.rtde_r):
             if client is not None:
                 with contextlib.suppress(RuntimeError):
@@ -149,7 +157,7 @@ class RtdeBackend:
     # --- state -----------------------------------------------------------------------------------
     def _connected(self) -> None:
         if self.rtde_r is None or not self.rtde_r.isConnected() or not self.rtde_c.isConnected():
-            raise BackendError("lost the connection to the UR controller")
+            raise self._lost("the client says it is disconnected")
 
     def status(self) -> UrStatus:
         r = self.rtde_r
@@ -162,13 +170,20 @@ class RtdeBackend:
             float(r.getSpeedScaling()),
         )
 
+    def _lost(self, why: str) -> BackendError:
+        self.link_lost = True
+        self.streaming = False
+        return BackendError(f"lost the connection to the UR controller: {why}")
+
     def read_state(self) -> RobotState:
+        if self.link_lost:
+            raise BackendError("lost the connection to the UR controller")
         try:
             return self._read_state()
         except BackendError:
             raise
         except RuntimeError as err:  # ur_rtde raises boost's errors on a dead socket
-            raise BackendError(f"lost the connection to the UR controller: {err}") from None
+            raise self._lost(str(err)) from None
 
     def _read_state(self) -> RobotState:
         self._connected()
@@ -183,10 +198,7 @@ class RtdeBackend:
             self._last_ts, self._last_change = st.timestamp, now
         elif now - self._last_change > self.cfg.state_timeout_s:
             quiet = (now - self._last_change) * 1e3
-            raise BackendError(
-                f"lost the connection to the UR controller: no new state for {quiet:.0f} ms "
-                f"(state_timeout_s {self.cfg.state_timeout_s})"
-            )
+            raise self._lost(f"no new state for {quiet:.0f} ms (state_timeout_s {self.cfg.state_timeout_s})")
         q = frozen_array(np.array(r.getActualQ(), dtype=np.float64), (6,))
         dq = frozen_array(np.array(r.getActualQd(), dtype=np.float64), (6,))
         pstop = bool(st.safety_status_bits & SAFETY_BIT_PROTECTIVE)
@@ -194,12 +206,14 @@ class RtdeBackend:
 
     # --- commands --------------------------------------------------------------------------------
     def command(self, sp: Setpoint) -> Setpoint:
+        if self.link_lost:
+            raise BackendError("lost the connection to the UR controller")
         try:
             return self._command(sp)
         except BackendError:
             raise
         except RuntimeError as err:  # ur_rtde raises boost's errors on a dead socket
-            raise BackendError(f"lost the connection to the UR controller: {err}") from None
+            raise self._lost(str(err)) from None
 
     def _command(self, sp: Setpoint) -> Setpoint:
         if self.stopped_reason is not None:
@@ -226,7 +240,7 @@ class RtdeBackend:
         if self.stopped_reason is None:
             self.stopped_reason = reason
         c = self.rtde_c
-        if c is None or not c.isConnected():
+        if c is None or self.link_lost or not c.isConnected():
             self.streaming = False
             return
         if self.streaming:

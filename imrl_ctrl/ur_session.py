@@ -196,3 +196,40 @@ def run_ur_scoops(
         ex.stop()
         state, fault = ex.state.value, ex.fault
     return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s)
+
+
+def run_expert(
+    host: str, scoops: int, on_executor: Callable[[Any], None] | None = None, move_home: bool = False
+) -> tuple[UrRun, Telemetry]:
+    """The scripted expert's scoops on the robot at ``host`` with the default configs (benchmarks and tests)."""
+    from imrl_ctrl.config import load_bowl, load_robot, load_run
+    from imrl_ctrl.policy_factory import make_policy
+
+    cfg = load_run("default", {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert"})
+    policy, _ = make_policy("expert", cfg.executor.policy_hz, 0)
+    tel = Telemetry()
+    run = run_ur_scoops(
+        cfg, RtdeConfig(host=host), load_bowl(cfg.bowl), load_food(cfg.food), load_robot(), policy, tel,
+        on_executor=on_executor, move_home=move_home,
+    )  # fmt: skip
+    return run, tel
+
+
+def report_servo_pid(conn: Any) -> Callable[[Any], None]:
+    """An ``on_executor`` that sends the servo process's pid over ``conn`` once it runs."""
+    import threading
+
+    def report(ex: Any) -> None:
+        def wait() -> None:
+            while ex._proc is None:
+                time.sleep(0.01)
+            conn.send(ex._proc.pid)
+
+        threading.Thread(target=wait, daemon=True).start()
+
+    return report
+
+
+def run_expert_reporting_servo(host: str, conn: Any) -> None:  # pragma: no cover - a process that gets killed
+    """A process's target: the expert's scoops on ``host``, the servo's pid sent over ``conn``."""
+    run_expert(host, 5, report_servo_pid(conn), move_home=True)

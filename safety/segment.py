@@ -167,11 +167,18 @@ class SegmentFollower:
         return self.pending.id if self.pending is not None else self.current.id
 
     def offer(self, seg: Segment, now: float) -> bool:
-        """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past or
-        it was planned from another segment than ``latest_id``."""
+        """Take ``seg`` to start at its ``t0``; False (refused) when its first tick is already past, it
+        was planned from another segment than ``latest_id``, or it would replace a pending segment
+        (not started yet) from a different switch time."""
         base = self.pending if self.pending is not None else self.current
         if seg.t0 < now - 0.5 * self.dt or (seg.base_id >= 0 and seg.base_id != base.id):
             self.refused += 1  # too late, or planned from a segment that is not the one it would follow
+            return False
+        p = self.pending
+        if p is not None and seg.base_id >= 0 and abs(seg.t0 - p.t0) > 0.5 * self.dt:
+            # planned from the pending segment's state at its own switch time, which the robot reaches
+            # only by following that one first: taking it now would skip the pending one's rows
+            self.refused += 1
             return False
         self.pending = seg
         return True

@@ -29,35 +29,6 @@ import numpy as np
 from imrl_ctrl.cli import output_folder
 
 
-def _ur_run(host: str, scoops: int, on_executor: Any = None) -> tuple[Any, Any]:
-    from imrl_ctrl.config import RtdeConfig, load_bowl, load_food, load_robot, load_run
-    from imrl_ctrl.policy_factory import make_policy
-    from imrl_ctrl.telemetry import Telemetry
-    from imrl_ctrl.ur_session import run_ur_scoops
-
-    cfg = load_run("default", {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert"})
-    policy, _ = make_policy("expert", cfg.executor.policy_hz, 0)
-    tel = Telemetry()
-    robot = load_robot()
-    run = run_ur_scoops(
-        cfg, RtdeConfig(host=host), load_bowl(cfg.bowl), load_food(cfg.food), robot, policy, tel,
-        on_executor=on_executor, move_home=True,  # each repetition starts where the last one stopped
-    )  # fmt: skip
-    return run, tel
-
-
-def _killed_helper(host: str, conn: Any) -> None:  # pragma: no cover - a process that gets killed
-    def report(ex: Any) -> None:
-        def wait() -> None:
-            while ex._proc is None:
-                time.sleep(0.01)
-            conn.send(ex._proc.pid)
-
-        threading.Thread(target=wait, daemon=True).start()
-
-    _ur_run(host, 5, report)
-
-
 def stats(x: list[float]) -> dict[str, float]:
     a = np.asarray(x, dtype=np.float64)
     if not a.size:
@@ -78,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from imrl_ctrl.backends.rtde import RtdeBackend
     from imrl_ctrl.config import RtdeConfig
+    from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo
     from imrl_ctrl.ursim.client import Ursim
 
     host = f"127.{os.getpid() % 250 + 1}.2.1"
@@ -105,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
 
             th = threading.Thread(target=drop, daemon=True)
             th.start()
-            run, tel = _ur_run(host, 3, holder.append)
+            run, tel = run_expert(host, 3, holder.append, move_home=True)  # from where the last one stopped
             th.join()
             time.sleep(0.6)  # the link is back
             if run.executor_state != "FAULTED" or "lost the connection" not in (run.fault or ""):
@@ -126,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         ctx = mp.get_context("spawn")
         for _ in range(args.repeat):
             parent, child = ctx.Pipe()
-            helper = ctx.Process(target=_killed_helper, args=(host, child))
+            helper = ctx.Process(target=run_expert_reporting_servo, args=(host, child))
             helper.start()
             if not parent.poll(60.0):
                 bad.append("killed executor: it never started")

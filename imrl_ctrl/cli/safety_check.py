@@ -179,7 +179,12 @@ def _write_json(
 
 
 def _mm(x: object) -> str:
-    return f"{float(x) * 1e3:.2f}" if isinstance(x, float) else ("-" if x is None else str(x).replace(" ", ""))
+    """Metres as millimetres; the oracle's capped ">= C" (nothing came nearer than its cutoff C [m]) too."""
+    if isinstance(x, float):
+        return f"{x * 1e3:.2f}"
+    if isinstance(x, str) and x.startswith(">="):
+        return f">= {float(x[2:]) * 1e3:g}"
+    return "-" if x is None else str(x)
 
 
 def markdown(data: dict[str, Any]) -> str:

@@ -8,7 +8,8 @@ inputs, the 500 Hz tick advances the state and the physics.
 servoJ tracking (the emulator's model, not UR's undisclosed filter): the commanded position
 follows the target through a first-order low-pass with time constant ``lookahead_time * 300 /
 gain`` (ur_rtde's defaults, 0.1 s and 300, give 0.1 s; 0.03 s and 2000 give 4.5 ms), its speed
-clipped to the joint limits times the speed slider, inside the joint range; the MuJoCo servo
+clipped to the joint limits times the speed slider and its acceleration to 40 rad/s^2, inside the
+joint range; the MuJoCo servo
 then tracks the commanded position with its velocity as feed-forward.
 """
 
@@ -48,6 +49,9 @@ CMD_SPEEDSTOP, CMD_SERVOSTOP, CMD_PSTOP, CMD_STOPJ, CMD_STOPL, CMD_WATCHDOG, CMD
 RT_COMMANDS = frozenset({24, 11, 9, 10, 6, 25, 26, 27, 38, 58, 66, 67, 68, 69, 70, 71})
 #: ticks of telemetry kept (10 minutes at 500 Hz)
 TELEMETRY_ROWS = 300_000
+#: the emulated controller's joint acceleration bound on its servo trajectory [rad/s^2] (the
+#: emulator's model; above what the safety layer ever asks, 8 / 16)
+ACCELERATION_MAX_RAD_S2 = 40.0
 #: a contact of the robot with the bowl or the table above this force is a protective stop [N]
 CONTACT_STOP_FORCE_N = 50.0
 
@@ -248,8 +252,10 @@ class Controller:
         vmax = self.v_max * max(self.speed_scaling, 1e-6)
         if self.servo_target is not None and self.safety_mode == SAFETY_NORMAL:
             alpha = 1.0 - math.exp(-dt / self.servo_tau)
-            step = np.clip((self.servo_target - self.q_cmd) * alpha, -vmax * dt, vmax * dt)
-            q_new = np.clip(self.q_cmd + step, self.q_min, self.q_max)
+            v = np.clip((self.servo_target - self.q_cmd) * alpha / dt, -vmax, vmax)
+            dv = ACCELERATION_MAX_RAD_S2 * dt  # a controller does not jump in speed (after a stall, say)
+            v = np.clip(v, self.qd_cmd - dv, self.qd_cmd + dv)
+            q_new = np.clip(self.q_cmd + v * dt, self.q_min, self.q_max)
             self.qd_cmd = (q_new - self.q_cmd) / dt
             self.q_cmd = q_new
         elif self.braking is not None:

@@ -21,6 +21,7 @@ from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.backends.rtde import RtdeBackend
 from imrl_ctrl.config import RtdeConfig
 from imrl_ctrl.types import Setpoint
+from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo
 from imrl_ctrl.ursim.client import Ursim
 
 pytestmark = pytest.mark.sim
@@ -213,22 +214,6 @@ def test_a_bad_address_is_a_clear_error() -> None:
 
 
 # --- the executor over RTDE ----------------------------------------------------------------------
-def _ur_run(host: str, scoops: int, on_executor: Any = None, seconds: float | None = None) -> tuple[Any, Any]:
-    from imrl_ctrl.config import load_bowl, load_food, load_robot, load_run
-    from imrl_ctrl.policy_factory import make_policy
-    from imrl_ctrl.telemetry import Telemetry
-    from imrl_ctrl.ur_session import run_ur_scoops
-
-    cfg = load_run("default", {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert"})
-    policy, _ = make_policy("expert", cfg.executor.policy_hz, 0)
-    tel = Telemetry()
-    run = run_ur_scoops(
-        cfg, RtdeConfig(host=host), load_bowl(cfg.bowl), load_food(cfg.food), load_robot(), policy, tel,
-        max_wall_s=seconds, on_executor=on_executor,
-    )  # fmt: skip
-    return run, tel
-
-
 def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
     from imrl_ctrl.cli.profile import main as profile_main
 
@@ -243,7 +228,7 @@ def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
 
 def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record() -> None:
     with Ursim(_address(), "--protective-stop-at", "2.5") as u:
-        run, tel = _ur_run(u.bind, scoops=2)
+        run, tel = run_expert(u.bind, 2)
     assert run.executor_state == "FAULTED" and "protective stop" in (run.fault or ""), run.fault
     assert tel.ticks > 500, "what was recorded before the stop is kept"
     assert any(e["kind"] == "fault" for e in tel.events)
@@ -262,24 +247,12 @@ def test_a_lost_connection_faults_the_executor_at_once() -> None:
 
         th = threading.Thread(target=drop, daemon=True)
         th.start()
-        run, tel = _ur_run(u.bind, scoops=3, on_executor=holder.append)
+        run, tel = run_expert(u.bind, 3, holder.append)
         th.join()
     assert run.executor_state == "FAULTED" and "lost the connection" in (run.fault or ""), run.fault
     t_fault = next(e["t"] for e in tel.events if e["kind"] == "fault")
     # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde
     assert 0.0 <= t_fault - dropped[0] < 0.5, t_fault - dropped[0]
-
-
-def _run_and_report(host: str, conn: Any) -> None:  # a helper process: the executor that gets killed
-    def report(ex: Any) -> None:
-        def wait_for_servo() -> None:
-            while ex._proc is None:
-                time.sleep(0.01)
-            conn.send(ex._proc.pid)
-
-        threading.Thread(target=wait_for_servo, daemon=True).start()
-
-    _ur_run(host, scoops=5, on_executor=report)
 
 
 def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
@@ -288,7 +261,7 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
     ctx = mp.get_context("spawn")
     with Ursim(_address()) as u:
         parent, child = ctx.Pipe()
-        helper = ctx.Process(target=_run_and_report, args=(u.bind, child))
+        helper = ctx.Process(target=run_expert_reporting_servo, args=(u.bind, child))
         helper.start()
         assert parent.poll(60.0), "the executor never started its servo process"
         servo_pid = parent.recv()

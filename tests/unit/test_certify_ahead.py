@@ -208,3 +208,25 @@ def test_an_exception_in_planning_or_the_backend_faults_with_the_robot_stopped(w
     want = "planning raised ValueError" if where == "planning" else "the backend raised ZeroDivisionError"
     assert want in (ex.fault or ""), ex.fault
     assert backend.stops, "the robot was not stopped"
+
+
+def test_a_segment_planned_from_a_pending_one_does_not_skip_it() -> None:
+    """Two plans in quick succession (a scoop's end and the next one's first target): the second
+    was planned from the first's state at its own, later switch time, so it may not replace the
+    first before the first has started; the robot follows the first, and the next plan starts from it."""
+    from safety.limits import JointLimits
+    from safety.segment import Segment, SegmentFollower
+
+    dt = 0.002
+    follower = SegmentFollower(JointLimits.ur3e(), dt)
+    q0 = np.zeros(6)
+    follower.reset(Segment.rest(q0, 0.0, dt, seg_id=1))
+    first = Segment.rest(q0 + 0.001, 0.10, dt, seg_id=2)
+    first = Segment(2, 0.10, dt, first.q, first.dq, first.ddq, first.mode, first.dips, base_id=1)
+    assert follower.offer(first, now=0.05)
+    second = Segment(3, 0.14, dt, first.q + 0.001, first.dq, first.ddq, first.mode, first.dips, base_id=2)
+    assert not follower.offer(second, now=0.06), "it would skip the pending segment's rows"
+    assert follower.sample(0.10).segment_id == 2
+    # once the first runs, a segment planned from it is taken
+    assert follower.offer(second, now=0.12)
+    assert follower.sample(0.14).segment_id == 3

@@ -52,17 +52,19 @@ def decode_state(t: float, payload: FloatArray) -> StateSnapshot:
 
 class StateObserver:
     """Observations of a robot from its measured state: joints and their history; no frames. The
-    privileged part is the configured bowl with a virtual fill (for the scripted expert)."""
+    privileged part is the configured bowl with a virtual fill (for the scripted expert).
+    ``capture`` reads ``source`` (the realtime executor instead decodes the servo's state messages)."""
 
-    def __init__(self, privileged: SimPrivileged | None, k: int = 1) -> None:
-        self.privileged, self.k = privileged, k
+    def __init__(self, source: Any, privileged: SimPrivileged | None, k: int = 1) -> None:
+        self.source, self.privileged, self.k = source, privileged, k
         self._hist: list[FloatArray] = []
 
     def reset(self) -> None:
         self._hist.clear()
 
-    def capture(self) -> Any:
-        raise NotImplementedError("a robot's observations come from the servo's state messages")
+    def capture(self) -> StateSnapshot:
+        st = self.source.read_state()
+        return StateSnapshot(st.t, np.array(st.q), np.array(st.dq))
 
     def observe(self, snap: StateSnapshot) -> Observation:
         self._hist.append(snap.q)
@@ -164,7 +166,7 @@ def run_ur_scoops(
         rtde_backend_factory(rtde, None if move_home else home),
         None,
         policy,
-        StateObserver(priv),
+        StateObserver(reader, priv),
         pipeline,
         ex_cfg,
         telemetry,

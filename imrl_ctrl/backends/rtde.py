@@ -255,8 +255,7 @@ class RtdeBackend:
         """Unlock a protective stop on the dashboard and restart the control script."""
         if self.dashboard is None or self.rtde_c is None:
             raise BackendError("not connected")
-        reply = self.dashboard.unlockProtectiveStop()
-        del reply
+        self.dashboard.unlockProtectiveStop()
         self.rtde_c.reuploadScript()
         self.stopped_reason = None
         self._arm_watchdog()  # a new script: its watchdog is armed again

@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     from imrl_ctrl.backends.rtde import RtdeBackend
     from imrl_ctrl.config import RtdeConfig
     from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo
-    from imrl_ctrl.ursim.client import Ursim
+    from imrl_ctrl.ursim.client import Ursim, loopback_address
 
-    host = f"127.{os.getpid() % 250 + 1}.2.1"
+    host = loopback_address()
     res: dict[str, Any] = {"host": host, "repeat": args.repeat}
     bad: list[str] = []
     with Ursim(host) as u:

@@ -12,6 +12,7 @@ import argparse
 import ipaddress
 import signal
 import sys
+import time
 from types import FrameType
 
 import numpy as np
@@ -94,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         emu.serve_forever(args.duration)
     finally:
         emu.shutdown()
-    rtf = ctl.t / max(1e-9, __import__("time").monotonic() - emu.wall_start)
+    rtf = ctl.t / max(1e-9, time.monotonic() - emu.wall_start)
     print(
         f"imrl-ursim: stopped after {ctl.t:.1f} s of robot time, real-time factor {rtf:.3f}, "
         f"{emu.late_ticks} late ticks",

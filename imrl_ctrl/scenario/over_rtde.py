@@ -11,8 +11,6 @@ stop, a stalled controller tick for ``servo_overrun``, a dropped connection for 
 
 from __future__ import annotations
 
-import itertools
-import os
 import threading
 import time
 
@@ -32,16 +30,10 @@ from imrl_ctrl.sim.expert import ScriptedExpert
 from imrl_ctrl.telemetry import Telemetry
 from imrl_ctrl.types import Policy
 from imrl_ctrl.ur_session import RtdeStateReader, StateObserver, decode_state, scene_geometry, virtual_fill
-from imrl_ctrl.ursim.client import Ursim, UrsimControl
+from imrl_ctrl.ursim.client import Ursim, UrsimControl, loopback_address
 
 #: emulator fault for each scenario fault kind
 EMULATOR_FAULTS = {"protective_stop": "protective_stop", "servo_overrun": "stall", "backend_error": "drop_connection"}
-_addresses = itertools.count(1)
-
-
-def next_address() -> str:
-    """A loopback address no other run of this process (or another process) uses: 127.P.1.K."""
-    return f"127.{os.getpid() % 250 + 1}.1.{next(_addresses) % 250 + 1}"
 
 
 def _inject(host: str, faults: list[FaultEntry], t0_wall: float, stop: threading.Event) -> None:
@@ -58,7 +50,7 @@ def run_scenario_over_rtde(sc: Scenario, path: str = "", host: str | None = None
     ursim = None
     if host is None:
         q0 = [str(x) for x in sc.initial_q]
-        ursim = Ursim(next_address(), "--bowl", sc.bowl, "--initial-q", *q0, "--seed", str(sc.seed))
+        ursim = Ursim(loopback_address(), "--bowl", sc.bowl, "--initial-q", *q0, "--seed", str(sc.seed))
         host = ursim.bind
     try:
         return _run(sc, path, host, ursim is None)
@@ -94,8 +86,9 @@ def _run(sc: Scenario, path: str, host: str, shared: bool) -> ScenarioReport:
         tel = Telemetry()
         rtde = RtdeConfig(host=host)
         reader = RtdeStateReader(rtde)
+        observer = StateObserver(reader, priv)
         ex = RealtimeExecutor(
-            reader, rtde_backend_factory(rtde), None, outputs, StateObserver(priv), pipeline, ex_cfg, tel, decode_state,
+            reader, rtde_backend_factory(rtde), None, outputs, observer, pipeline, ex_cfg, tel, decode_state,
             snapshot_size=0,
         )  # fmt: skip
         stop = threading.Event()

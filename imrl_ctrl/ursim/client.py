@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -10,6 +12,15 @@ import time
 from typing import Any
 
 from imrl_ctrl.ursim.server import CONTROL_PORT
+
+_served = itertools.count()
+
+
+def loopback_address() -> str:
+    """A loopback address (127.P.H.L, P from the pid) that no other emulator of this process, nor
+    of another process running at the same time, listens on: each its own ports."""
+    n = next(_served)
+    return f"127.{os.getpid() % 250 + 1}.{n // 250}.{n % 250 + 1}"
 
 
 class UrsimControl:

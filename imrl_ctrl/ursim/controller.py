@@ -182,7 +182,7 @@ class Controller:
         self.braking = max(decel, 0.1)
 
     def _process(self, cmd: int) -> None:
-        ri, rd = self.reg.in_int, self.reg.in_double
+        rd = self.reg.in_double
         if cmd == CMD_SERVOJ:
             self.servo_target = np.clip(np.array(rd[0:6]), self.q_min, self.q_max)
             lookahead, gain = rd[9], rd[10]
@@ -200,7 +200,6 @@ class Controller:
         elif cmd == CMD_MOVEJ:
             self.servo_target = np.clip(np.array(rd[0:6]), self.q_min, self.q_max)
             self.servo_tau = 0.2
-        del ri
 
     def _script_step(self) -> None:
         if self.runtime_state != RUNTIME_PLAYING or self.script_frozen:

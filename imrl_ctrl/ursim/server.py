@@ -25,6 +25,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from imrl_ctrl.clock import MonotonicClock
 from imrl_ctrl.ursim import codec
 from imrl_ctrl.ursim.controller import Controller
@@ -52,6 +54,8 @@ class RtdeConnection:
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
         self.output: codec.Recipe | None = None
+        #: the registers its output recipe sends (the tick builds only those)
+        self.registers: frozenset[str] = frozenset()
         self.every = 1
         self.inputs: dict[int, codec.Recipe] = {}
         self.next_input = 1
@@ -166,6 +170,7 @@ class Emulator:
             (freq,) = struct.unpack_from(">d", payload)
             names = codec.split_names(payload[8:].decode())
             conn.output = codec.Recipe.of(1, names)
+            conn.registers = frozenset(n for n in names if "_register_" in n)
             conn.every = max(1, round(1.0 / (self.ctl.dt * max(freq, 1e-3))))
             conn.send(codec.SETUP_OUT, conn.output.reply())
         elif kind == codec.SETUP_IN:
@@ -243,7 +248,7 @@ class Emulator:
             if not data:
                 return
             buf += data
-            if buf.endswith(b"\nend\n") or b"\nend\n" in buf:
+            if b"\nend\n" in buf:
                 with self.lock:
                     self.ctl.start_script()
                 buf = b""
@@ -332,7 +337,7 @@ class Emulator:
                 return {"ok": True, "dropped": n}
             if cmd == "teleport":
                 q = [float(x) for x in req["q"]]
-                ctl.world.robot.teleport(ctl.world.data, __import__("numpy").array(q))
+                ctl.world.robot.teleport(ctl.world.data, np.array(q))
                 ctl._halt()
                 return {"ok": True}
         return {"ok": False, "error": f"unknown control command {cmd!r}"}
@@ -363,7 +368,7 @@ class Emulator:
                 self.ctl.tick()
                 self.ticks += 1
                 conns = [c for c in self.conns if c.started and c.output is not None]
-                regs = frozenset(n for c in conns if c.output is not None for n in c.output.names if "_register_" in n)
+                regs = frozenset().union(*(c.registers for c in conns))
                 out = self.ctl.outputs(regs)
             self._stream(conns, out)
 

@@ -3,7 +3,6 @@ loopback address, and stops it), and the RTDE backend over it."""
 
 from __future__ import annotations
 
-import itertools
 import json
 import multiprocessing as mp
 import os
@@ -22,7 +21,7 @@ from imrl_ctrl.backends.rtde import RtdeBackend
 from imrl_ctrl.config import RtdeConfig
 from imrl_ctrl.types import Setpoint
 from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo
-from imrl_ctrl.ursim.client import Ursim
+from imrl_ctrl.ursim.client import Ursim, loopback_address
 
 pytestmark = pytest.mark.sim
 rtde_control = pytest.importorskip("rtde_control")
@@ -30,17 +29,11 @@ rtde_receive = pytest.importorskip("rtde_receive")
 dashboard_client = pytest.importorskip("dashboard_client")
 
 HOME = [0.744, -1.209, 1.689, 1.541, 0.904, -0.664]
-_addresses = itertools.count(1)
-
-
-def _address() -> str:
-    """A loopback address of its own (127.P.0.K): tests and concurrent runs never share ports."""
-    return f"127.{os.getpid() % 250 + 1}.0.{next(_addresses)}"
 
 
 @pytest.fixture
 def ursim() -> Iterator[Ursim]:
-    with Ursim(_address(), "--initial-q", *map(str, HOME)) as u:
+    with Ursim(loopback_address(), "--initial-q", *map(str, HOME)) as u:
         yield u
 
 
@@ -217,7 +210,7 @@ def test_a_bad_address_is_a_clear_error() -> None:
 def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
     from imrl_ctrl.cli.profile import main as profile_main
 
-    with Ursim(_address()) as u:
+    with Ursim(loopback_address()) as u:
         out = tmp_path / "prof"
         args = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--duration", "4", "--out", str(out)]
         assert profile_main(args) == 0
@@ -227,7 +220,7 @@ def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
 
 
 def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record() -> None:
-    with Ursim(_address(), "--protective-stop-at", "2.5") as u:
+    with Ursim(loopback_address(), "--protective-stop-at", "2.5") as u:
         run, tel = run_expert(u.bind, 2)
     assert run.executor_state == "FAULTED" and "protective stop" in (run.fault or ""), run.fault
     assert tel.ticks > 500, "what was recorded before the stop is kept"
@@ -237,7 +230,7 @@ def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record
 def test_a_lost_connection_faults_the_executor_at_once() -> None:
     holder: list[Any] = []
     dropped: list[float] = []
-    with Ursim(_address()) as u:
+    with Ursim(loopback_address()) as u:
 
         def drop() -> None:
             time.sleep(3.0)
@@ -259,7 +252,7 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
     """Both our processes killed mid-scoop (nothing of ours can stop the arm): the robot-side
     watchdog ends the script and the robot brakes to rest by itself."""
     ctx = mp.get_context("spawn")
-    with Ursim(_address()) as u:
+    with Ursim(loopback_address()) as u:
         parent, child = ctx.Pipe()
         helper = ctx.Process(target=run_expert_reporting_servo, args=(u.bind, child))
         helper.start()
@@ -298,7 +291,7 @@ def test_scenarios_over_rtde_hold_every_invariant(name: str) -> None:
 def test_imrl_run_over_rtde_and_its_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from imrl_ctrl.cli.run import main as run_main
 
-    with Ursim(_address(), "--initial-q", *map(str, np.array(HOME) + 0.2)) as u:
+    with Ursim(loopback_address(), "--initial-q", *map(str, np.array(HOME) + 0.2)) as u:
         base = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--scoops", "1"]
         # not at the start pose: refused, with the way out named
         assert run_main([*base, "--out", str(tmp_path / "a")]) == 1

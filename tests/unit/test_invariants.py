@@ -118,3 +118,24 @@ def test_mutations_break_exactly_the_part_they_name() -> None:
     assert shifted.collision.clearances(q) != real.collision.clearances(q)
     # the real layer is untouched by having built mutants (no shared state)
     assert _pipe(None).collision.clearances(q) == real.collision.clearances(q)
+
+
+def test_a_robots_observer_captures_and_keeps_the_joint_history() -> None:
+    from imrl_ctrl.types import RobotState
+    from imrl_ctrl.ur_session import StateObserver
+
+    class _Source:
+        def __init__(self) -> None:
+            self.k = 0
+
+        def read_state(self) -> RobotState:
+            self.k += 1
+            return RobotState(0.002 * self.k, np.full(6, float(self.k)), np.zeros(6))
+
+    obs_src = StateObserver(_Source(), None, k=3)
+    first = obs_src.observe(obs_src.capture())
+    assert first.t == pytest.approx(0.002) and first.q_history.shape == (3, 6)
+    assert np.all(first.q_history == 1.0), "a short history is padded with the first sample"
+    for _ in range(3):
+        last = obs_src.observe(obs_src.capture())
+    assert last.q_history[:, 0].tolist() == [2.0, 3.0, 4.0] and last.privileged is None

@@ -309,6 +309,15 @@ class RtdeConfig(_Strict):
         le=1.0,
         description="no new state from the controller for this long is a lost connection (a BackendError) [s]",
     )
+    camera: Literal["none", "ursim"] = Field(
+        default="none",
+        description="where a learned policy's wrist and environment frames come from: none, or ursim (the "
+        "emulator's frame port on host)",
+    )
+    camera_port: int = Field(default=30040, ge=1, le=65535, description="camera: ursim: the emulator's frame port")
+    max_frame_age_s: float = Field(
+        default=0.3, gt=0.0, le=2.0, description="an older camera frame is an observation error (the layer stops) [s]"
+    )
 
 
 class RunConfig(_Strict):

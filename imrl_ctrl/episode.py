@@ -30,7 +30,7 @@ from imrl_ctrl.homing import ReturnHome
 from imrl_ctrl.realtime import RealtimeExecutor, WorldUnavailableError
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.expert import DEFAULT_HEADING_OFFSET_DEG
-from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult, in_bowl, in_spoon, score_scoop, summarize
+from imrl_ctrl.sim.metrics import RunMetrics, ScoopJudge, ScoopResult, summarize
 from imrl_ctrl.sim.planning import heading, tip_pose
 from imrl_ctrl.sim.remote import RemoteWorld
 from imrl_ctrl.sim.robot import T_TOOL0_TIP, ik_closest
@@ -158,6 +158,7 @@ def run_scoops(
         io = world
     if on_executor is not None:
         on_executor(ex)
+    judge = ScoopJudge(io, cfg.metrics)
     results: list[ScoopResult] = []
     sheet: list[tuple[str, dict[str, NDArray[np.uint8]]]] = []
     render = frames and not cfg.realtime
@@ -170,14 +171,11 @@ def run_scoops(
                 if ex.state is not State.RUNNING:  # e.g. the layer refused to start from this pose
                     break
                 try:
-                    pos0 = io.particle_positions()
+                    judge.begin()
                 except WorldUnavailableError as err:
                     ex.fail(str(err))
                     break
-                outside0 = ~in_bowl(pos0, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active
-                io.contact_log.reset()
                 ex.new_segment(seed=cfg.seed * 10_000 + i)
-                t_start = io.time
                 seen: set[str] = set()
 
                 def done(target: Any, i: int = i, seen: set[str] = seen) -> bool:
@@ -197,35 +195,19 @@ def run_scoops(
                     hold = ex.run_until(lambda _t: False, cfg.metrics.hold_s)
                     completed = completed and hold.reason != "fault"
                 try:
-                    pos, vel = io.particle_positions(), io.particle_velocities()
+                    res = judge.end(
+                        i, completed=completed, policy_phase=seg.last_target.phase if seg.last_target else ""
+                    )
                 except WorldUnavailableError as err:  # the servo process died: no score for this scoop
                     ex.fail(str(err))
                     break
-                dish_p, dish_R = io.dish_pose()
-                scooped = in_spoon(pos, vel, world.particles.radii_m, dish_p, dish_R) & io.active
-                outside = ~in_bowl(pos, world.particles.radii_m, world.bowl, world.bowl_origin_m) & io.active
-                log = io.contact_log
-                res = score_scoop(
-                    i,
-                    scooped=scooped,
-                    outside_bowl=outside,
-                    outside_before=outside0,
-                    volume_each_m3=world.particles.volume_each_m3,
-                    bowl_volume_m3=world.bowl.volume_m3,
-                    max_spoon_bowl_force_n=log.max_spoon_bowl_force_n,
-                    arm_contact=log.arm_contact,
-                    cfg=cfg.metrics,
-                    duration_s=io.time - t_start,
-                    policy_phase=seg.last_target.phase if seg.last_target else "",
-                    completed=completed,
-                )
                 results.append(res)
                 telemetry.event(io.time, "scoop", **res.as_dict(), plan=getattr(policy, "plan_info", None))
                 if render:
                     sheet.append(
                         (f"scoop {i + 1} held: {res.scooped_count} in spoon", observer.render(observer.capture()))
                     )
-                io.remove_particles(scooped)
+                judge.eat()
                 if on_scoop is not None:
                     on_scoop(res, io.time - sim0)
                 if ex.state is not State.RUNNING:

@@ -233,11 +233,15 @@ class RealtimeExecutor(Lifecycle):
         """One observation and act() before the clock starts: the first render creates the renderer
         and the first inference initializes the model, which can take a second (then a stale target
         and a silence hold). The policy is reset before each scoop (``new_segment``)."""
-        if self.world is None:
-            return
-        d = self.world.data
-        active = self.world.active.astype(np.float64)
-        snap = self.decode_snapshot(float(d.time), np.concatenate([d.qpos, d.qvel, active]))
+        if self.world is None:  # a robot: the measured state, and the cameras when the policy sees
+            if not self.policy.needs_frames:
+                return
+            st = self.backend.read_state()
+            snap = self.decode_snapshot(float(st.t), np.concatenate([st.q, st.dq]))
+        else:
+            d = self.world.data
+            active = self.world.active.astype(np.float64)
+            snap = self.decode_snapshot(float(d.time), np.concatenate([d.qpos, d.qvel, active]))
         t0 = time.perf_counter()
         self.policy.act(self.observer.observe(snap))
         self.observer.reset()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -91,14 +92,42 @@ def realtime_setup(cpu: int | None, fifo_priority: int) -> dict[str, Any]:
             report["affinity"] = [cpu]
         except OSError as err:
             report["affinity_error"] = err.strerror
-    if fifo_priority > 0 and hasattr(os, "sched_setscheduler"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))
-            report["sched_fifo"] = True
-            report["fifo_priority"] = fifo_priority
-        except OSError as err:
-            report["sched_fifo_error"] = err.strerror
+    report.update(ask_fifo(fifo_priority))
+    if report["sched_fifo"]:
+        report["fifo_helper_threads"] = _helper_threads_fifo(fifo_priority - 1)
     return report
+
+
+def _helper_threads_fifo(priority: int) -> int:
+    """SCHED_FIFO at ``priority`` for the process's other threads (the backend's own: ur_rtde
+    receives the robot's state in a thread it started): a state the loop waits for must not wait
+    behind rendering or planning. How many were granted."""
+    me = threading.get_native_id()
+    granted = 0
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return 0
+    for tid in tids:
+        if tid == me or priority <= 0:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            granted += 1
+        except OSError:
+            continue  # a thread that ended meanwhile, or no permission: the count says so
+    return granted
+
+
+def ask_fifo(priority: int) -> dict[str, Any]:
+    """Ask SCHED_FIFO at ``priority`` for the calling thread (0: do not ask); says what was granted."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return {"sched_fifo": False}
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as err:
+        return {"sched_fifo": False, "sched_fifo_error": err.strerror}
+    return {"sched_fifo": True, "fifo_priority": priority}
 
 
 class _Servo:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.backends.rtde import ROBOT_MODE_RUNNING, rtde_backend_factory
+from imrl_ctrl.camera import CameraError, CameraPair
 from imrl_ctrl.config import BowlConfig, FoodConfig, RobotConfig, RtdeConfig, RunConfig, load_food
 from imrl_ctrl.episode import home_q
 from imrl_ctrl.executor import State
@@ -28,6 +29,7 @@ from imrl_ctrl.homing import ReturnHome
 from imrl_ctrl.realtime import RealtimeExecutor
 from imrl_ctrl.safety_layer import build_pipeline
 from imrl_ctrl.sim.foods import place_particles
+from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.telemetry import Telemetry
@@ -51,16 +53,21 @@ def decode_state(t: float, payload: FloatArray) -> StateSnapshot:
 
 
 class StateObserver:
-    """Observations of a robot from its measured state: joints and their history; no frames. The
-    privileged part is the configured bowl with a virtual fill (for the scripted expert).
-    ``capture`` reads ``source`` (the realtime executor instead decodes the servo's state messages)."""
+    """Observations of a robot from its measured state: joints and their history, and with
+    ``cameras`` the wrist and environment frames grabbed when observed. The privileged part is the
+    configured bowl with a virtual fill (for the scripted expert). ``capture`` reads ``source``
+    (the realtime executor instead decodes the servo's state messages)."""
 
-    def __init__(self, source: Any, privileged: SimPrivileged | None, k: int = 1) -> None:
-        self.source, self.privileged, self.k = source, privileged, k
+    def __init__(
+        self, source: Any, privileged: SimPrivileged | None, k: int = 1, cameras: CameraPair | None = None
+    ) -> None:
+        self.source, self.privileged, self.k, self.cameras = source, privileged, k, cameras
         self._hist: list[FloatArray] = []
 
     def reset(self) -> None:
         self._hist.clear()
+        if self.cameras is not None:
+            self.cameras.reset()
 
     def capture(self) -> StateSnapshot:
         st = self.source.read_state()
@@ -70,7 +77,10 @@ class StateObserver:
         self._hist.append(snap.q)
         del self._hist[: -self.k]
         hist = np.array([self._hist[0]] * (self.k - len(self._hist)) + self._hist)
-        return Observation(t=snap.t, q=snap.q, dq=snap.dq, q_history=hist, privileged=self.privileged)
+        frames = None if self.cameras is None else self.cameras.frames(snap.t)
+        return Observation(
+            t=snap.t, q=snap.q, dq=snap.dq, q_history=hist, frames=frames, privileged=self.privileged
+        )
 
 
 class RtdeStateReader:
@@ -110,11 +120,16 @@ class RtdeStateReader:
 
 @dataclass
 class UrRun:
+    """``scoops``: how many ran to their end; ``results``: their scores, where a judge saw the food
+    (the emulator's), else empty."""
+
     scoops: int
     executor_state: str
     fault: str | None
     wall_seconds: float
     connect_seconds: float
+    results: list[ScoopResult] = field(default_factory=list)
+    frame_ages_s: list[tuple[float, float]] = field(default_factory=list)
 
 
 def scene_geometry(cfg: RunConfig, bowl: BowlConfig) -> World:
@@ -131,6 +146,28 @@ def virtual_fill(cfg: RunConfig, food: FoodConfig, geo: World) -> SimPrivileged:
     return SimPrivileged(0.0, virtual.positions_m + origin, virtual.radii_m, geo.bowl, origin, aimed)
 
 
+def open_cameras(rtde: RtdeConfig) -> CameraPair | None:
+    """The frame sources ``rtde.camera`` names (None for ``none``); raises CameraError."""
+    if rtde.camera == "none":
+        return None
+    from imrl_ctrl.ursim.frames import UrsimCamera
+
+    wrist = UrsimCamera(rtde.host, "wrist_cam", rtde.camera_port)
+    try:
+        env = UrsimCamera(rtde.host, "env_cam", rtde.camera_port)
+    except CameraError:
+        wrist.close()
+        raise
+    pair = CameraPair(wrist, env, max_age_s=rtde.max_frame_age_s)
+    try:
+        for cam in (wrist, env):
+            cam.grab()  # the first frame creates the emulator's renderer (a GL context: a few tenths of a second)
+    except CameraError:
+        pair.close()
+        raise
+    return pair
+
+
 def run_ur_scoops(
     cfg: RunConfig,
     rtde: RtdeConfig,
@@ -144,11 +181,15 @@ def run_ur_scoops(
     on_scoop: Callable[[int, float], None] | None = None,
     on_executor: Callable[[Any], None] | None = None,
     move_home: bool = False,
+    cameras: CameraPair | None = None,
+    judge: Any = None,
 ) -> UrRun:
     """Run ``cfg.scoops`` scoops of ``policy`` on the robot at ``rtde.host`` through the safety
     layer, the servo loop streaming servoJ from its own process. The robot must start within
     ``rtde.start_tolerance_rad`` of home, unless ``move_home``: then the first motion takes it
-    there, planned and certified by the layer like any target."""
+    there, planned and certified by the layer like any target. ``cameras``: the frames a learned
+    policy sees. ``judge``: scores each scoop after its hold (``begin()`` / ``end(i, completed=,
+    policy_phase=)``, as ``sim.metrics.ScoopJudge``; the emulator's is ``UrsimJudge``)."""
     wall0 = time.perf_counter()
     geo = scene_geometry(cfg, bowl)
     home = home_q(geo, robot)
@@ -166,7 +207,7 @@ def run_ur_scoops(
         rtde_backend_factory(rtde, None if move_home else home),
         None,
         policy,
-        StateObserver(reader, priv),
+        StateObserver(reader, priv, cameras=cameras),
         pipeline,
         ex_cfg,
         telemetry,
@@ -176,12 +217,15 @@ def run_ur_scoops(
     if on_executor is not None:
         on_executor(ex)
     n = 0
+    results: list[ScoopResult] = []
     loop0 = time.perf_counter()
     with reader:
         ex.start()
         for i in range(cfg.scoops):
             if ex.state is not State.RUNNING:
                 break
+            if judge is not None:
+                judge.begin()
             ex.new_segment(seed=cfg.seed * 10_000 + i)
             timeout = cfg.scoop_timeout_s
             if max_wall_s is not None:
@@ -190,6 +234,17 @@ def run_ur_scoops(
                     break
                 timeout = min(timeout, left)
             seg = ex.run_until(lambda t: bool(t is not None and t.done), timeout)
+            if judge is not None:  # scored after the hold, the spoon still, as in sim (a fault: incomplete)
+                completed = seg.reason == "done"
+                if seg.reason != "fault":
+                    completed = completed and ex.run_until(lambda _t: False, cfg.metrics.hold_s).reason != "fault"
+                phase = seg.last_target.phase if seg.last_target else ""
+                try:
+                    results.append(judge.end(i, completed=completed, policy_phase=phase))
+                except (OSError, RuntimeError) as err:  # the judge (the emulator) is gone: stop, keep the scores
+                    telemetry.event(ex.now(), "judge_lost", error=str(err))
+                    break
+                telemetry.event(ex.now(), "scoop", **results[-1].as_dict())
             if seg.reason == "fault":
                 break
             n += 1
@@ -197,7 +252,8 @@ def run_ur_scoops(
                 on_scoop(i, time.perf_counter() - loop0)
         ex.stop()
         state, fault = ex.state.value, ex.fault
-    return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s)
+    ages = list(cameras.ages_s) if cameras is not None else []
+    return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s, results, ages)
 
 
 def run_expert(

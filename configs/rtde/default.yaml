@@ -14,3 +14,8 @@ watchdog_hz: 10
 # reconnects on its own; a robot whose state stops advancing for this long (25 periods) is a lost
 # connection: the backend faults, the layer stops (30 ms tripped once on this loaded 2-core VM)
 state_timeout_s: 0.05
+# a learned policy's frames: none, or ursim (imrl-ursim's frame port on host; a RealSense source
+# would be a third kind, see imrl_ctrl/camera.py); a frame older than max_frame_age_s stops the run
+camera: none
+camera_port: 30040
+max_frame_age_s: 0.3

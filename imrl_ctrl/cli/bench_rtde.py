@@ -9,6 +9,9 @@
   rest (its watchdog stops the script, then it brakes) [ms].
 
 Writes ``bench_rtde.json``; exit 0, 1 if a run did not end as it must.
+
+``imrl-bench-rtde --policy-sur SEED ... [--scoops N]`` instead compares the bundled policy over RTDE
+(frames and food from the emulator) with ``--backend sim`` on those seeds (``bench_policy_rtde.py``).
 """
 
 from __future__ import annotations
@@ -40,13 +43,21 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="imrl-bench-rtde", description=__doc__.split("\n\n")[0])
     p.add_argument("--repeat", type=int, default=3, help="repetitions of each measurement")
     p.add_argument("--out", type=Path, help="output folder (default runs/bench-rtde-<time>)")
+    p.add_argument(
+        "--policy-sur", type=int, nargs="+", metavar="SEED", help="compare the bundled policy over RTDE with sim"
+    )
+    p.add_argument("--scoops", type=int, default=3, help="--policy-sur: scoops per seed (the Quickstart's 3)")
     args = p.parse_args(argv)
-    if args.repeat < 1:
-        print("imrl-bench-rtde: error: --repeat must be >= 1", file=sys.stderr)
+    if args.repeat < 1 or args.scoops < 1:
+        print("imrl-bench-rtde: error: --repeat and --scoops must be >= 1", file=sys.stderr)
         return 2
     out = output_folder("imrl-bench-rtde", args.out, "bench-rtde")
     if out is None:
         return 2
+    if args.policy_sur:
+        from imrl_ctrl.cli.bench_policy_rtde import policy_sur
+
+        return policy_sur(args.policy_sur, args.scoops, out)
     from imrl_ctrl.backends.rtde import RtdeBackend
     from imrl_ctrl.config import RtdeConfig
     from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo

@@ -29,7 +29,7 @@ from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.report import scoop_table, write_contact_sheet
 from imrl_ctrl.sim.foods import SceneError
-from imrl_ctrl.sim.metrics import ScoopResult
+from imrl_ctrl.sim.metrics import ScoopResult, summarize
 from imrl_ctrl.telemetry import Telemetry
 
 
@@ -48,6 +48,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--move-home",
         action="store_true",
         help="--backend ur: start from anywhere; the first motion goes home, planned and certified by the layer",
+    )
+    p.add_argument(
+        "--camera",
+        choices=["none", "ursim"],
+        help="--backend ur: a learned policy's frames (ursim: imrl-ursim's frame port on --host; default: the "
+        "rtde config's)",
+    )
+    p.add_argument(
+        "--score",
+        action="store_true",
+        help="--backend ur against imrl-ursim --food: score each scoop on the emulator's simulated food",
     )
     p.add_argument("--config", default="default", help="run config: a name in configs/run/ or a YAML path")
     p.add_argument(
@@ -124,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if cfg.backend == "ur":
         return _run_ur(args, cfg, bowl, food, robot, policy, policy_desc, writer)
-    if args.host is not None or args.move_home:
-        print("imrl-run: error: --host and --move-home apply to --backend ur only", file=sys.stderr)
+    if args.host is not None or args.move_home or args.camera is not None or args.score:
+        print("imrl-run: error: --host, --move-home, --camera and --score apply to --backend ur only", file=sys.stderr)
         return 2
     out = output_folder("imrl-run", args.out, "run")
     if out is None:
@@ -240,49 +251,70 @@ def _run_ur(
     policy_desc: str,
     writer: DemoWriter | None,
 ) -> int:
-    """``--backend ur``: the policy on a UR over RTDE through the layer (nothing is scored: no one
-    here sees the food)."""
+    """``--backend ur``: the policy on a UR over RTDE through the layer. Scored only with
+    ``--score``, by an emulator that simulates the food (on a real robot nobody here sees it)."""
     from imrl_ctrl.backends.base import BackendError
+    from imrl_ctrl.camera import CameraError
     from imrl_ctrl.config import load_rtde
 
     try:
         if writer is not None:
             raise UsageError("--record needs --backend sim (demos carry the simulator's ground truth)")
-        if policy.needs_frames:
-            raise UsageError(
-                f"policy {cfg.policy!r} needs camera frames, and this version has no camera source on a robot yet: "
-                "use --policy expert over RTDE, or --backend sim"
-            )
         rtde = load_rtde(args.rtde)
-        if args.host is not None:
-            rtde = rtde.model_copy(update={"host": args.host})
+        update = {k: v for k, v in (("host", args.host), ("camera", args.camera)) if v is not None}
+        rtde = rtde.model_copy(update=update)
+        if policy.needs_frames and rtde.camera == "none":
+            raise UsageError(
+                f"policy {cfg.policy!r} needs camera frames: --camera ursim takes them from imrl-ursim's frame port; "
+                "a real robot needs a camera source (imrl_ctrl/camera.py; none for a RealSense is written yet), "
+                "or use --policy expert"
+            )
     except (ConfigError, UsageError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 2
     out = output_folder("imrl-run", args.out, "run")
     if out is None:
         return 2
-    from imrl_ctrl.ur_session import run_ur_scoops
+    from imrl_ctrl.ur_session import UrRun, open_cameras, run_ur_scoops
+    from imrl_ctrl.ursim.client import UrsimJudge
 
     cfg = cfg.model_copy(update={"realtime": True})
-    print(f"imrl-run: backend ur at {rtde.host} (servoJ {rtde.servo_hz} Hz), policy {policy_desc}, {cfg.scoops} scoops")
+    frames = f", frames from {rtde.camera}" if policy.needs_frames else ""
+    print(
+        f"imrl-run: backend ur at {rtde.host} (servoJ {rtde.servo_hz} Hz), policy {policy_desc}, {cfg.scoops} scoops"
+        f"{frames}{', scored by the emulator' if args.score else ''}"
+    )
     telemetry = Telemetry()
+    cameras = judge = None
     try:
-        run = run_ur_scoops(cfg, rtde, bowl, food, robot, policy, telemetry, move_home=args.move_home)
-    except BackendError as err:
+        cameras = open_cameras(rtde) if policy.needs_frames else None
+        judge = UrsimJudge(rtde.host) if args.score else None
+        run: UrRun = run_ur_scoops(
+            cfg, rtde, bowl, food, robot, policy, telemetry, move_home=args.move_home, cameras=cameras, judge=judge
+        )
+    except (BackendError, CameraError, OSError, RuntimeError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 1
     finally:
+        for c in (cameras, judge):
+            if c is not None:
+                c.close()
         telemetry.save(out)
+    metrics = summarize(run.results) if run.results else None
+    if run.results:
+        print(scoop_table(run.results, metrics))
     summary = {
         "backend": "ur",
         "host": rtde.host,
         "policy": policy_desc,
         "scoops_run": run.scoops,
+        "metrics": metrics.as_dict() if metrics else None,
+        "scoops": [r.as_dict() for r in run.results],
         "executor_state": run.executor_state,
         "fault": run.fault,
         "wall_seconds": run.wall_seconds,
         "connect_seconds": run.connect_seconds,
+        "frame_age_ms": _ages_ms(run.frame_ages_s),
         "config": {"run": cfg.model_dump(mode="json"), "rtde": rtde.model_dump(mode="json")},
         "files": {"telemetry": "telemetry.npz", "events": "events.jsonl"},
     }
@@ -294,6 +326,19 @@ def _run_ur(
         print(f"imrl-run: the run FAULTED: {run.fault}", file=sys.stderr)
         return 1
     return 0
+
+
+def _ages_ms(ages: list[tuple[float, float]]) -> dict[str, Any] | None:
+    """Percentiles of the wrist and environment frames' ages when the policy saw them [ms]."""
+    if not ages:
+        return None
+    import numpy as np
+
+    a = np.asarray(ages) * 1e3
+    return {
+        cam: {"p50": float(np.percentile(a[:, j], 50)), "p99": float(np.percentile(a[:, j], 99)), "n": len(a)}
+        for j, cam in enumerate(("wrist", "env"))
+    }
 
 
 if __name__ == "__main__":

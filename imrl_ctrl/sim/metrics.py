@@ -170,3 +170,59 @@ def summarize(results: list[ScoopResult]) -> RunMetrics:
     col = sum(r.collision for r in results) / n
     afs = sum(r.scooped_fraction for r in results)
     return RunMetrics(scoops=n, sur=sur, sfr=sfr, collision_rate=col, afs=afs)
+
+
+class ScoopJudge:
+    """Scores the scoops on a world: ``World``, the realtime executor's ``RemoteWorld``, or the
+    emulator's (``imrl-ursim``), anything with the particles, the bowl, the dish pose and the
+    contact log. ``begin()`` at a scoop's start, ``end()`` after the hold (the spoon still); then
+    ``eat()`` takes the scooped particles out of the world (the person ate them)."""
+
+    def __init__(self, io: Any, cfg: MetricsConfig) -> None:
+        self.io, self.cfg = io, cfg
+        self._outside0: NDArray[np.bool_] | None = None
+        self._t0 = 0.0
+        self._scooped: NDArray[np.bool_] | None = None
+
+    def _outside(self, pos: NDArray[np.float64]) -> NDArray[np.bool_]:
+        io = self.io
+        out: NDArray[np.bool_] = ~in_bowl(pos, io.particles.radii_m, io.bowl, io.bowl_origin_m) & io.active
+        return out
+
+    def begin(self) -> None:
+        self._outside0 = self._outside(self.io.particle_positions())
+        self.io.contact_log.reset()
+        self._t0 = float(self.io.time)
+
+    def end(self, index: int, *, completed: bool, policy_phase: str = "") -> ScoopResult:
+        if self._outside0 is None:
+            raise RuntimeError("ScoopJudge.end() without begin(): the scoop's start was not seen")
+        io = self.io
+        pos, vel = io.particle_positions(), io.particle_velocities()
+        dish_p, dish_R = io.dish_pose()
+        scooped = in_spoon(pos, vel, io.particles.radii_m, dish_p, dish_R) & io.active
+        log = io.contact_log
+        res = score_scoop(
+            index,
+            scooped=scooped,
+            outside_bowl=self._outside(pos),
+            outside_before=self._outside0,
+            volume_each_m3=io.particles.volume_each_m3,
+            bowl_volume_m3=io.bowl.volume_m3,
+            max_spoon_bowl_force_n=log.max_spoon_bowl_force_n,
+            arm_contact=log.arm_contact,
+            cfg=self.cfg,
+            duration_s=float(io.time) - self._t0,
+            policy_phase=policy_phase,
+            completed=completed,
+        )
+        self._outside0, self._scooped = None, scooped
+        return res
+
+    def eat(self) -> int:
+        """Remove the last scored scoop's particles from the world; how many."""
+        if self._scooped is None:
+            return 0
+        n = int(self.io.remove_particles(self._scooped))
+        self._scooped = None
+        return n

@@ -11,6 +11,7 @@ import sys
 import time
 from typing import Any
 
+from imrl_ctrl.sim.metrics import ScoopResult
 from imrl_ctrl.ursim.server import CONTROL_PORT
 
 _served = itertools.count()
@@ -54,7 +55,7 @@ class Ursim:
 
     def __init__(self, bind: str, *args: str, timeout_s: float = 30.0) -> None:
         self.bind = bind
-        cmd = [sys.executable, "-m", "imrl_ctrl.cli.ursim", "--bind", bind, *args]
+        cmd = [sys.executable, "-m", "imrl_ctrl.cli.ursim", "--bind", bind, "--parent-pid", str(os.getpid()), *args]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.monotonic() + timeout_s
         assert self.proc.stdout is not None
@@ -90,3 +91,25 @@ class Ursim:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+class UrsimJudge:
+    """The emulator's scoring of each scoop (``scoop_begin`` / ``scoop_end`` on its control socket):
+    what its simulated food did, judged there with ``sim.metrics.ScoopJudge`` as in sim; the
+    scooped particles are eaten there too. Needs an emulator started with ``--food``."""
+
+    def __init__(self, host: str, port: int = CONTROL_PORT) -> None:
+        self.ctl = UrsimControl(host, port)
+        if not self.ctl.call("state").get("particles_active"):
+            self.ctl.close()
+            raise RuntimeError(f"the emulator at {host} has no food to score: start it with imrl-ursim --food NAME")
+
+    def begin(self) -> None:
+        self.ctl.call("scoop_begin")
+
+    def end(self, index: int, *, completed: bool, policy_phase: str = "") -> ScoopResult:
+        reply = self.ctl.call("scoop_end", index=index, completed=completed, phase=policy_phase)
+        return ScoopResult(**reply["result"])
+
+    def close(self) -> None:
+        self.ctl.close()

@@ -111,6 +111,10 @@ class Controller:
             for g in range(m.ngeom)
             if int(m.geom_bodyid[g]) == bowl_body or m.geom(g).name == "table"
         }
+        self._is_robot = np.zeros(m.ngeom, dtype=bool)
+        self._is_robot[list(self._robot_geoms)] = True
+        self._is_env = np.zeros(m.ngeom, dtype=bool)
+        self._is_env[list(self._env)] = True
         self._force = np.zeros(6)
         self._physics_every = max(1, round(world.dt / dt))
         self._ticks = 0
@@ -269,15 +273,18 @@ class Controller:
 
     def _check_contacts(self) -> None:
         d, m = self.world.data, self.world.model
-        for c in range(d.ncon):
-            g1, g2 = int(d.contact.geom[c, 0]), int(d.contact.geom[c, 1])
-            link = self._robot_geoms.get(g1) or self._robot_geoms.get(g2)
-            env = self._env.get(g2) or self._env.get(g1)
-            if link is None or env is None:
-                continue
-            mujoco.mj_contactForce(m, d, c, self._force)
+        n = d.ncon
+        if n == 0:
+            return
+        g = d.contact.geom[:n]  # food touches food hundreds of times a step: select in numpy first
+        robot, env = self._is_robot[g], self._is_env[g]
+        for c in np.flatnonzero((robot[:, 0] & env[:, 1]) | (robot[:, 1] & env[:, 0])):
+            g1, g2 = int(g[c, 0]), int(g[c, 1])
+            link = self._robot_geoms.get(g1) or self._robot_geoms[g2]
+            where = self._env.get(g2) or self._env[g1]
+            mujoco.mj_contactForce(m, d, int(c), self._force)
             f = abs(float(self._force[0]))
-            key = f"{link}-{env}"
+            key = f"{link}-{where}"
             self.max_force_n[key] = max(self.max_force_n.get(key, 0.0), f)
             if f > CONTACT_STOP_FORCE_N and self.safety_mode == SAFETY_NORMAL:
                 self.protective_stop(f"contact {key} at {f:.0f} N")

@@ -7,7 +7,9 @@
 - Script (30003): text accumulated up to the column-0 ``end``; then the script (re)starts.
 - Control (``--control-port``, default 30020): JSON lines for tests and tools: fault injection
   (drop or delay RTDE packets, stall the tick, drop the connections, a protective stop at time t,
-  freeze the script, e-stop, the speed slider) and observability (state, telemetry, contacts).
+  freeze the script, e-stop, the speed slider), observability (state, telemetry, contacts, the
+  oracle) and, with food, the scoring of each scoop (``scoop_begin``, ``scoop_end``).
+- Frames (``--camera-port``, default 30040): the wrist and environment cameras (``frames.py``).
 
 Everything binds to one loopback address (``--bind 127.0.0.K``) so several emulators run at once.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import random
 import socket
 import struct
@@ -28,8 +31,11 @@ from typing import Any
 import numpy as np
 
 from imrl_ctrl.clock import MonotonicClock
+from imrl_ctrl.config import MetricsConfig
+from imrl_ctrl.sim.metrics import ScoopJudge
 from imrl_ctrl.ursim import codec
 from imrl_ctrl.ursim.controller import Controller
+from imrl_ctrl.ursim.frames import FrameServer
 
 RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT, CONTROL_PORT = 30004, 29999, 30003, 30020
 #: what the emulator reports as its software version (e-Series 5.15)
@@ -84,8 +90,13 @@ class Emulator:
         control_port: int = CONTROL_PORT,
         oracle: Any = None,
         bowl_name: str = "",
+        camera_port: int | None = None,
+        render_size: int = 128,
+        metrics: MetricsConfig | None = None,
     ) -> None:
-        """``oracle``: an ``Oracle`` watching the controller's world (its figures on ``oracle``)."""
+        """``oracle``: an ``Oracle`` watching the controller's world (its figures on ``oracle``).
+        ``camera_port``: serve the scene's camera frames there (``ursim/frames.py``). ``metrics``:
+        score scoops on the control socket (``scoop_begin`` / ``scoop_end``) when there is food."""
         self.ctl = controller
         self.oracle = oracle
         self.bowl_name = bowl_name
@@ -98,13 +109,21 @@ class Emulator:
         self.late_ticks = 0
         self.wall_start = time.monotonic()
         self._listeners: list[socket.socket] = []
+        self.sched: dict[str, Any] = {}
         self.control_port = control_port
-        for port, handler in (
+        world = controller.world
+        self.judge = ScoopJudge(world, metrics) if metrics is not None and world.particle_count else None
+        self.frames = FrameServer(world, self.lock, lambda: controller.t, render_size)
+        self.camera_port = camera_port
+        handlers: list[tuple[int, Callable[[socket.socket], None]]] = [
             (RTDE_PORT, self._rtde_client),
             (DASHBOARD_PORT, self._dashboard_client),
             (SCRIPT_PORT, self._script_client),
             (control_port, self._control_client),
-        ):
+        ]
+        if camera_port is not None:
+            handlers.append((camera_port, self.frames.handle))
+        for port, handler in handlers:
             self._listen(port, handler)
 
     # --- sockets -----------------------------------------------------------------------------------
@@ -125,7 +144,7 @@ class Emulator:
                     sock, _ = srv.accept()
                 except OSError:
                     return
-                if time.monotonic() < self.faults.offline_until and port != self.control_port:
+                if time.monotonic() < self.faults.offline_until and port in (RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT):
                     sock.close()  # the network is down: no reconnect either
                     continue
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -285,6 +304,10 @@ class Emulator:
                     "ticks": self.ticks,
                     "late_ticks": self.late_ticks,
                     "realtime_factor": ctl.t / max(time.monotonic() - self.wall_start, 1e-9),
+                    "particles_active": int(ctl.world.active.sum()),
+                    "frames_served": self.frames.served,
+                    "render_s": self.frames.render_s,
+                    "sched": self.sched,
                 }
             if cmd == "telemetry":
                 since = float(req.get("since", 0.0))
@@ -303,6 +326,15 @@ class Emulator:
                 if self.oracle is not None:
                     self.oracle.reset()
                 return {"ok": True}
+            if cmd in ("scoop_begin", "scoop_end"):
+                if self.judge is None:
+                    return {"ok": False, "error": "this emulator has no food to score (start it with --food NAME)"}
+                if cmd == "scoop_begin":
+                    self.judge.begin()
+                    return {"ok": True, "t": ctl.t}
+                done, phase = bool(req.get("completed", True)), str(req.get("phase", ""))
+                res = self.judge.end(int(req["index"]), completed=done, policy_phase=phase)
+                return {"ok": True, "result": res.as_dict(), "eaten": self.judge.eat()}
             if cmd == "protective_stop":
                 at = req.get("at")
                 if at is None:
@@ -343,13 +375,18 @@ class Emulator:
         return {"ok": False, "error": f"unknown control command {cmd!r}"}
 
     # --- the tick ------------------------------------------------------------------------------------
-    def serve_forever(self, duration_s: float | None = None) -> None:
+    def serve_forever(self, duration_s: float | None = None, fifo_priority: int = 0) -> None:
         """Tick at the controller's rate (500 Hz) until ``shutdown`` (or ``duration_s``). What was built
-        before is frozen out of the garbage collector's walks."""
+        before is frozen out of the garbage collector's walks. ``fifo_priority``: the tick thread asks
+        for SCHED_FIFO (a controller's tick is not preempted by rendering or by the client's work);
+        what was granted is in ``self.sched``."""
         import gc
+
+        from imrl_ctrl.servo_process import ask_fifo
 
         gc.collect()
         gc.freeze()
+        self.sched = ask_fifo(fifo_priority)
         clock = MonotonicClock(spin_s=0.0003)
         dt = self.ctl.dt
         next_t = clock.now()
@@ -386,8 +423,22 @@ class Emulator:
             except OSError:
                 c.alive = False
 
+    def stop_with_parent(self, pid: int, every_s: float = 0.5) -> None:
+        """Stop ticking once ``pid`` is no longer this process's parent (it died: an emulator a test
+        started must not outlive it, ticking and holding its ports)."""
+
+        def watch() -> None:
+            while self.running:
+                if os.getppid() != pid:
+                    self.running = False
+                    return
+                time.sleep(every_s)
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
     def shutdown(self) -> None:
         self.running = False
+        self.frames.close()
         for s in self._listeners:
             with contextlib.suppress(OSError):
                 s.close()

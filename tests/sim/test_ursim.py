@@ -258,9 +258,13 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
         helper.start()
         assert parent.poll(60.0), "the executor never started its servo process"
         servo_pid = parent.recv()
-        time.sleep(3.0)  # mid-scoop
+        time.sleep(2.5)  # mid-scoop: kill it while the arm moves (not in a pause between motions)
         with u.control() as ctl:
-            moving = max(abs(v) for v in ctl.call("state")["qd"])
+            for _ in range(40):
+                moving = max(abs(v) for v in ctl.call("state")["qd"])
+                if moving > 0.05:
+                    break
+                time.sleep(0.05)
             os.kill(servo_pid, signal.SIGKILL)
             os.kill(helper.pid, signal.SIGKILL)
             t_kill = ctl.call("state")["t"]

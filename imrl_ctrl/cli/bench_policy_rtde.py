@@ -29,12 +29,12 @@ def _sur(outcomes: list[str]) -> float | None:
     return sum(o == "success" for o in outcomes) / len(outcomes) if outcomes else None
 
 
-def _sim(seed: int, scoops: int, realtime: bool) -> dict[str, Any]:
+def _sim(seed: int, scoops: int, realtime: bool, food: str) -> dict[str, Any]:
     from imrl_ctrl.episode import run_scoops
     from imrl_ctrl.policy_factory import make_policy
     from imrl_ctrl.telemetry import Telemetry
 
-    cfg = load_run("default", {"seed": seed, "scoops": scoops, "realtime": realtime})
+    cfg = load_run("default", {"seed": seed, "scoops": scoops, "realtime": realtime, "food": food})
     policy, _ = make_policy(cfg.policy, cfg.executor.policy_hz, seed)
     t0 = time.perf_counter()
     r = run_scoops(
@@ -44,13 +44,13 @@ def _sim(seed: int, scoops: int, realtime: bool) -> dict[str, Any]:
     return {"outcomes": outcomes, "sur": _sur(outcomes), "fault": r.fault, "wall_s": time.perf_counter() - t0}
 
 
-def _rtde(seed: int, scoops: int) -> dict[str, Any]:
+def _rtde(seed: int, scoops: int, food: str) -> dict[str, Any]:
     from imrl_ctrl.policy_factory import make_policy
     from imrl_ctrl.telemetry import Telemetry
     from imrl_ctrl.ur_session import open_cameras, run_ur_scoops
     from imrl_ctrl.ursim.client import Ursim, UrsimJudge, loopback_address
 
-    cfg = load_run("default", {"seed": seed, "scoops": scoops, "realtime": True, "backend": "ur"})
+    cfg = load_run("default", {"seed": seed, "scoops": scoops, "realtime": True, "backend": "ur", "food": food})
     host = loopback_address()
     rtde = RtdeConfig(host=host, camera="ursim")
     policy, _ = make_policy(cfg.policy, cfg.executor.policy_hz, seed)
@@ -106,14 +106,16 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def policy_sur(seeds: list[int], scoops: int, out: Path) -> int:
-    """Run the comparison; writes ``out/policy_over_rtde.json`` and ``.md``. Exit 0."""
+def policy_sur(seeds: list[int], scoops: int, out: Path, food: str | None = None) -> int:
+    """Run the comparison (``food``: default the run config's); writes ``out/policy_over_rtde.json``
+    and ``.md``. Exit 0."""
+    food = food or load_run().food
     rows: list[dict[str, Any]] = []
     for i, seed in enumerate(seeds):
         t0 = time.perf_counter()
-        row: dict[str, Any] = {"seed": seed, "sim": _sim(seed, scoops, False)}
-        row["sim_realtime"] = _sim(seed, scoops, True)
-        row["rtde"] = _rtde(seed, scoops)
+        row: dict[str, Any] = {"seed": seed, "sim": _sim(seed, scoops, False, food)}
+        row["sim_realtime"] = _sim(seed, scoops, True, food)
+        row["rtde"] = _rtde(seed, scoops, food)
         rows.append(row)
         eta = (time.perf_counter() - t0) * (len(seeds) - i - 1)
         print(
@@ -123,9 +125,9 @@ def policy_sur(seeds: list[int], scoops: int, out: Path) -> int:
             flush=True,
         )
     summary = {k: _sur([o for r in rows for o in r[k]["outcomes"]]) for k in ("sim", "sim_realtime", "rtde")}
-    doc = {"seeds": seeds, "scoops": scoops, "sur": summary, "runs": rows}
+    doc = {"food": food, "seeds": seeds, "scoops": scoops, "sur": summary, "runs": rows}
     (out / "policy_over_rtde.json").write_text(json.dumps(doc, indent=2))
-    head = "SUR over all scoops: " + ", ".join(
+    head = f"{food}, {scoops} scoops a seed; SUR over all scoops: " + ", ".join(
         f"{k} {'-' if v is None else f'{100 * v:.0f} %'}" for k, v in summary.items()
     )
     (out / "policy_over_rtde.md").write_text(f"{head}\n\n{_table(rows)}\n")

@@ -10,7 +10,7 @@
 
 Writes ``bench_rtde.json``; exit 0, 1 if a run did not end as it must.
 
-``imrl-bench-rtde --policy-sur SEED ... [--scoops N]`` instead compares the bundled policy over RTDE
+``imrl-bench-rtde --policy-sur SEED ... [--scoops N] [--food NAME]`` instead compares the bundled policy over RTDE
 (frames and food from the emulator) with ``--backend sim`` on those seeds (``bench_policy_rtde.py``).
 """
 
@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         "--policy-sur", type=int, nargs="+", metavar="SEED", help="compare the bundled policy over RTDE with sim"
     )
     p.add_argument("--scoops", type=int, default=3, help="--policy-sur: scoops per seed (the Quickstart's 3)")
+    p.add_argument("--food", help="--policy-sur: the food (default: the run config's, cereal)")
     args = p.parse_args(argv)
     if args.repeat < 1 or args.scoops < 1:
         print("imrl-bench-rtde: error: --repeat and --scoops must be >= 1", file=sys.stderr)
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.policy_sur:
         from imrl_ctrl.cli.bench_policy_rtde import policy_sur
 
-        return policy_sur(args.policy_sur, args.scoops, out)
+        return policy_sur(args.policy_sur, args.scoops, out, args.food)
     from imrl_ctrl.backends.rtde import RtdeBackend
     from imrl_ctrl.config import RtdeConfig
     from imrl_ctrl.ur_session import run_expert, run_expert_reporting_servo

@@ -80,6 +80,7 @@ def _rtde(seed: int, scoops: int, food: str) -> dict[str, Any]:
         "wall_s": time.perf_counter() - t0,
         "emulator_realtime_factor": st["realtime_factor"],
         "emulator_late_ticks": st["late_ticks"],
+        "emulator_stop_reason": st["stop_reason"],
         "emulator_ticks": st["ticks"],
         "frames_served": st["frames_served"],
         "frame_age_ms_p50": float(np.percentile(ages.max(axis=1), 50)) if len(ages) else None,

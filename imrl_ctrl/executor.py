@@ -23,7 +23,7 @@ from imrl_ctrl.clock import Clock
 from imrl_ctrl.config import ExecutorConfig
 from imrl_ctrl.rate import RateLoop
 from imrl_ctrl.telemetry import Telemetry
-from imrl_ctrl.types import JointTarget, ObservationSource, Policy, RobotState, Setpoint, frozen_array
+from imrl_ctrl.types import FloatArray, JointTarget, ObservationSource, Policy, RobotState, Setpoint, frozen_array
 from safety.pipeline import Outcome, Pipeline, Plan, Verdict
 
 
@@ -160,6 +160,7 @@ class Executor(Lifecycle):
         self.policy_period_s = 1.0 / config.policy_hz
         self.loop: RateLoop | None = None
         self._next_policy_t = 0.0
+        self._prev_q: FloatArray | None = None  # the last setpoint commanded (the tracking watchdog's)
 
     def now(self) -> float:
         return self.clock.now()
@@ -294,4 +295,8 @@ class Executor(Lifecycle):
             ),
         )
         tm.clear()
-        return self.pipeline.watchdog.backend(state.protective_stop, state.fault)
+        prev, self._prev_q = self._prev_q, out.q
+        reason = self.pipeline.watchdog.backend(state.protective_stop, state.fault)
+        if reason is None and prev is not None:
+            reason = self.pipeline.watchdog.tracking(np.asarray(state.q), prev)
+        return reason

@@ -183,6 +183,7 @@ class RealtimeExecutor(Lifecycle):
             q0=np.asarray(st.q, dtype=np.float64),
             stop_after_s=self.pipeline.watchdog.stop_after_s,
             late_fault_count=self.pipeline.watchdog.late_tick_fault_count,
+            tracking_fault_rad=self.pipeline.watchdog.tracking_fault_rad,
             max_ticks=self._max_ticks,
             snapshot_every=max(1, round(self.cfg.servo_hz / self.cfg.snapshot_hz)),
             cpu=None if cpu is None else cpu % n_cpu,

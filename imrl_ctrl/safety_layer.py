@@ -133,7 +133,7 @@ def build_pipeline(
             servo_dt_s,
             policy_period_s,
             base.validation.max_target_age_s,
-            Watchdog(wd.hold_after_s, wd.stop_after_s, wd.late_tick_fault_count),
+            Watchdog(wd.hold_after_s, wd.stop_after_s, wd.late_tick_fault_count),  # no tracking fault: the baseline
         )
     cfg = chosen
     limits = joint_limits(robot, cfg)
@@ -168,7 +168,7 @@ def build_pipeline(
     )
     wd = cfg.watchdog
     watchdog = (
-        Watchdog(wd.hold_after_s, wd.stop_after_s, wd.late_tick_fault_count)
+        Watchdog(wd.hold_after_s, wd.stop_after_s, wd.late_tick_fault_count, wd.tracking_fault_rad)
         if mut.watchdog
         else Watchdog(1e9, 2e9, 2**62)
     )

@@ -69,6 +69,8 @@ class ServoSpec:
     cpu: int | None
     fifo_priority: int
     spin_s: float = 0.0003  # the clock sleeps, then busy-waits the last spin_s before each deadline
+    #: a measured joint this far from the previous tick's setpoint faults the run [rad]
+    tracking_fault_rad: float = math.inf
     parent_pid: int = field(default_factory=os.getppid)
 
 
@@ -148,7 +150,9 @@ class _Servo:
         self.vectors = np.zeros((spec.max_ticks, len(VECTORS), 6))
         self.n = 0
         self.dropped = 0
-        self.counters = {"backend_faults": 0, "protective_stops": 0, "late_tick_faults": 0, "policy_silent": 0}
+        self.counters = {
+            "backend_faults": 0, "protective_stops": 0, "late_tick_faults": 0, "policy_silent": 0, "tracking_faults": 0
+        }  # fmt: skip
 
     def _stop(self, reason: str) -> None:
         if not self.fault:
@@ -197,6 +201,7 @@ class _Servo:
         last_hb = t0
         msgs_seen = 0.0
         physics0 = 0.0
+        prev_q = np.asarray(spec.q0, dtype=np.float64)  # the setpoint the robot tracks when a tick reads it
         while True:
             tw = time.perf_counter()
             tick = loop.wait()
@@ -229,6 +234,14 @@ class _Servo:
                 elif st.protective_stop:
                     self.counters["protective_stops"] += 1
                     self._stop("protective stop")
+                elif not self.stopped and not float(np.abs(st.q - prev_q).max()) <= spec.tracking_fault_rad:
+                    self.counters["tracking_faults"] += 1
+                    j = int(np.argmax(np.abs(st.q - prev_q)))
+                    self._stop(
+                        f"tracking error: joint {j} is {abs(st.q[j] - prev_q[j]):.3f} rad from its setpoint (fault "
+                        f"above {spec.tracking_fault_rad} rad): the robot is off the certified path"
+                    )
+            prev_q = smp.q
             b1 = time.perf_counter()
             physics = getattr(self.clock, "last_physics_s", 0.0)
             if loop.consecutive_late >= late_n and not self.fault:

@@ -6,13 +6,20 @@ Each check returns what to do and counts what it saw (the counters go to telemet
   keeps servoing its stop, nothing is faulted; a new valid target resumes);
 * for ``stop_after_s``: stop, FAULTED;
 * a backend error or a protective stop: stop, FAULTED;
-* ``late_tick_fault_count`` late servo ticks in a row: FAULTED.
+* ``late_tick_fault_count`` late servo ticks in a row: FAULTED;
+* the measured joints farther than ``tracking_fault_rad`` from the setpoint commanded the tick
+  before (any joint): FAULTED. The layer certified the setpoints, with a tracking envelope; a robot
+  that far off them is not on the certified path (a lagging controller, a collision, a slider).
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
 
 
 class Action(enum.Enum):
@@ -26,6 +33,7 @@ class Watchdog:
     hold_after_s: float
     stop_after_s: float
     late_tick_fault_count: int
+    tracking_fault_rad: float = math.inf
     counters: dict[str, int] = field(default_factory=dict)
     _last_target_t: float = 0.0
     _holding: bool = False
@@ -35,7 +43,10 @@ class Watchdog:
             raise ValueError(f"need 0 < hold_after_s < stop_after_s, got {self.hold_after_s} and {self.stop_after_s}")
         if self.late_tick_fault_count < 1:
             raise ValueError(f"late_tick_fault_count must be >= 1, got {self.late_tick_fault_count}")
-        for k in ("silence_holds", "silence_stops", "backend_faults", "protective_stops", "late_tick_faults"):
+        if not self.tracking_fault_rad > 0.0:
+            raise ValueError(f"tracking_fault_rad must be > 0, got {self.tracking_fault_rad}")
+        keys = ("silence_holds", "silence_stops", "backend_faults", "protective_stops", "late_tick_faults")
+        for k in (*keys, "tracking_faults"):
             self.counters.setdefault(k, 0)
 
     def reset(self, now: float) -> None:
@@ -68,6 +79,18 @@ class Watchdog:
         if protective_stop:
             self.counters["protective_stops"] += 1
             return "protective stop"
+        return None
+
+    def tracking(self, q_measured: NDArray[np.float64], q_commanded: NDArray[np.float64]) -> str | None:
+        """The fault reason when a measured joint is over ``tracking_fault_rad`` from its setpoint."""
+        err = np.abs(np.asarray(q_measured) - np.asarray(q_commanded))
+        j = int(np.argmax(err))
+        if not err[j] <= self.tracking_fault_rad:  # a NaN is off too
+            self.counters["tracking_faults"] += 1
+            return (
+                f"tracking error: joint {j} is {err[j]:.3f} rad from its setpoint (fault above "
+                f"{self.tracking_fault_rad} rad): the robot is off the certified path"
+            )
         return None
 
     def deadlines(self, consecutive_late: int) -> str | None:

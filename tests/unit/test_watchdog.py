@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from safety.watchdog import Action, Watchdog
@@ -25,6 +26,7 @@ def test_counters_start_at_zero() -> None:
         "backend_faults": 0,
         "protective_stops": 0,
         "late_tick_faults": 0,
+        "tracking_faults": 0,
     }
 
 
@@ -140,3 +142,18 @@ def test_counters_are_per_instance() -> None:
     a, b = _wd(), _wd()
     a.backend(True, None)
     assert a.counters["protective_stops"] == 1 and b.counters["protective_stops"] == 0
+
+
+def test_a_robot_off_its_setpoints_is_a_tracking_fault_that_names_the_joint() -> None:
+    wd = Watchdog(HOLD_S, STOP_S, LATE, tracking_fault_rad=0.1)
+    q = np.zeros(6)
+    assert wd.tracking(q + 0.099, q) is None
+    off = q.copy()
+    off[3] = -0.15
+    reason = wd.tracking(off, q)
+    assert reason is not None and "joint 3 is 0.150 rad" in reason and "certified path" in reason
+    assert wd.tracking(np.full(6, np.nan), q) is not None, "a NaN measurement is off too"
+    assert wd.counters["tracking_faults"] == 2
+    assert Watchdog(HOLD_S, STOP_S, LATE).tracking(q + 10.0, q) is None, "off unless a bound is given"
+    with pytest.raises(ValueError, match="tracking_fault_rad"):
+        Watchdog(HOLD_S, STOP_S, LATE, tracking_fault_rad=0.0)

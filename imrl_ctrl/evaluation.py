@@ -17,12 +17,10 @@ early) counts as a failure: not a success, counted in SFR, nothing scooped.
 
 from __future__ import annotations
 
-import multiprocessing
 import signal
 import sys
 import zlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -39,6 +37,7 @@ from imrl_ctrl.config import (
     load_run,
     safety_json,
 )
+from imrl_ctrl.engine import Engine, run_tasks
 from imrl_ctrl.eval_store import EpisodeRecord, Group, RecordKey, digest
 from imrl_ctrl.types import Policy
 
@@ -312,31 +311,12 @@ def run_episode(job: Job) -> EpisodeRecord:
     )
 
 
-def run_jobs(jobs: list[Job], workers: int, on_record: Callable[[EpisodeRecord], None]) -> None:
-    """Run ``jobs`` and hand each record to ``on_record`` as it finishes (in finishing order).
+def run_jobs(jobs: list[Job], engine: Engine, on_record: Callable[[EpisodeRecord], None]) -> None:
+    """Run ``jobs`` on ``engine`` and hand each record to ``on_record`` as it finishes (in finishing
+    order; :func:`imrl_ctrl.engine.run_tasks`). The local engine with 1 worker runs in this process."""
+    run_tasks(run_episode, jobs, engine, on_record, initializer=_init_worker, label=_job_label)
 
-    ``workers`` 1 runs in this process; more use a spawn-context process pool. On any exception
-    (Ctrl-C included) the workers are stopped and the exception propagates; records already
-    handed on stay handed on.
-    """
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            on_record(run_episode(job))
-        return
-    ctx = multiprocessing.get_context("spawn")  # torch and EGL do not survive fork well
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker)
-    try:
-        pending: set[Future[EpisodeRecord]] = {pool.submit(run_episode, job) for job in jobs}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                on_record(fut.result())
-    except BaseException:
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(timeout=10)
-        raise
-    pool.shutdown()
+
+def _job_label(job: Job) -> str:
+    t, c = job.task, job.task.condition
+    return f"episode {c.key} #{t.index} of policy {t.policy}"

@@ -1,13 +1,16 @@
 """``imrl-eval``: the closed-loop evaluation matrix (seen, unseen and AFS conditions x policies).
 
 imrl-eval [--config NAME|PATH] [--policy SPEC ...] [--out DIR] [--workers N] [--episodes N]
-          [--only seen|unseen|afs ...] [--smoke]
+          [--only seen|unseen|afs ...] [--smoke] [--engine local|ray] [--ray-address ADDR]
 
 Every policy runs every episode on the same seed (see :mod:`imrl_ctrl.evaluation` for the seed
 formula). Each finished episode is appended at once to ``OUT/episodes.jsonl``; rerunning with the
-same ``--out`` reuses those episodes. Writes ``OUT/eval.json``, ``eval.md`` and ``eval.png``.
-Exit 0 when the matrix finished (executor faults are results: they are counted in the tables),
-2 for usage/config errors (before any episode runs), 130 on Ctrl-C (the tables are written from
+same ``--out`` reuses those episodes, whichever engine wrote them (``--engine ray``: one Ray task per
+episode, on a local Ray runtime of ``--workers`` CPUs or the cluster at ``--ray-address``; the
+records are the same as the local engine's, see :mod:`imrl_ctrl.engine`). Writes ``OUT/eval.json``,
+``eval.md`` and ``eval.png``. Exit 0 when the matrix finished (executor faults are results: they are
+counted in the tables), 2 for usage/config errors (before any episode runs, or an episode's scene
+that cannot be built: reported once, not retried), 130 on Ctrl-C (the tables are written from
 the episodes that finished).
 """
 
@@ -21,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from imrl_ctrl.config import ConfigError, load_yaml, parse_model, resolve_path
+from imrl_ctrl.engine import Engine, add_engine_args
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeLog, EpisodeRecord, RecordKey, read_records, reusable
 from imrl_ctrl.evaluation import GROUPS, EvalConfig, Matrix, prepare, run_jobs, run_order
 
@@ -66,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="1 seen condition (white_circular x cereal) and 1 unseen (small_blue_circular x rice), "
         "1 episode each, and a 2-scoop AFS run",
     )
+    add_engine_args(p)
     return p
 
 
@@ -120,13 +125,13 @@ def _n(count: int, noun: str) -> str:
     return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
-def _header(m: Matrix, out: Path) -> str:
+def _header(m: Matrix, out: Path, engine: Engine) -> str:
     per_policy = sum(1 for j in m.jobs if j.task.policy == m.specs[0])
     scoops = sum(j.task.condition.scoops for j in m.jobs)
     pols = "; ".join(f"{s} = {d}" for s, d in m.policies)
     return (
         f"imrl-eval: policies {pols}; {_n(len(m.conditions), 'condition')}, {_n(len(m.jobs), 'episode')} "
-        f"({_n(scoops, 'scoop')}) in total, {per_policy} per policy; workers {m.cfg.workers}, out {out}"
+        f"({_n(scoops, 'scoop')}) in total, {per_policy} per policy; engine {engine.describe()}, out {out}"
     )
 
 
@@ -146,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out or Path("runs") / datetime.datetime.now().strftime("eval-%Y%m%d-%H%M%S")
     try:
         cfg = resolve(args)
+        engine = Engine(args.engine, cfg.workers, args.ray_address)
         m = prepare(cfg)
         old = check_out(out)
         wanted = {j.task.key: (j.scene_id, j.policy_desc) for j in m.jobs}
@@ -157,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         print(f"imrl-eval: error: cannot use output folder {out}: {err.strerror}", file=sys.stderr)
         return 2
-    print(_header(m, out))
+    print(_header(m, out, engine))
     todo = [j for j in run_order(m.jobs) if j.task.key not in reused]
     if reused or outside:
         print(
@@ -189,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     error: BaseException | None = None
     with EpisodeLog(out / EPISODES_FILE) as log:
         try:
-            run_jobs(todo, cfg.workers, on_record)
+            run_jobs(todo, engine, on_record)
         except KeyboardInterrupt:
             code = 130
         except SceneError as err:  # a scene that cannot be built from these parameters

@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import signal
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -54,7 +56,7 @@ class Engine:
         if self.kind not in ENGINES:
             raise EngineError(f"--engine {self.kind}: unknown engine; valid: {', '.join(ENGINES)}")
         if self.workers < 1:
-            raise EngineError(f"workers {self.workers}: must be at least 1")
+            raise EngineError(f"--workers {self.workers}: must be at least 1")
         if self.address is not None and self.kind != "ray":
             raise EngineError(f"--ray-address {self.address}: needs --engine ray")
         if self.max_retries < 0:
@@ -74,8 +76,27 @@ class Resources:
     num_gpus: float = 0.0
 
 
-def add_engine_args(p: argparse.ArgumentParser) -> None:
-    """``--engine local|ray`` and ``--ray-address ADDR`` (the same on every command)."""
+_IN_WORKER = False
+
+
+def init_worker() -> None:
+    """Every worker process's set-up (local pool and Ray): Ctrl-C is the driver's to handle (it
+    stops the workers), and torch, when loaded, runs one thread (the workers share the cores)."""
+    global _IN_WORKER
+    _IN_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def in_worker() -> bool:
+    """Whether this process is a worker that ``init_worker`` set up."""
+    return _IN_WORKER
+
+
+def add_engine_args(p: argparse.ArgumentParser, workers_of: str | None = None) -> None:
+    """``--engine local|ray`` and ``--ray-address ADDR`` (the same on every command), and with
+    ``workers_of`` (what runs at once, e.g. "demos") ``--workers N`` for :func:`engine_from_args`."""
     p.add_argument(
         "--engine",
         choices=ENGINES,
@@ -87,6 +108,14 @@ def add_engine_args(p: argparse.ArgumentParser) -> None:
         metavar="ADDR",
         help="an existing Ray cluster (e.g. HEAD_IP:6379 or 'auto'); needs --engine ray",
     )
+    if workers_of is not None:
+        p.add_argument(
+            "--workers",
+            type=int,
+            metavar="N",
+            help=f"{workers_of} at once: local processes (default 1: this process), or the CPUs of the local Ray "
+            "runtime (default: this machine's cores)",
+        )
 
 
 def engine_from_args(args: argparse.Namespace, workers: int | None) -> Engine:

@@ -17,7 +17,6 @@ early) counts as a failure: not a success, counted in SFR, nothing scooped.
 
 from __future__ import annotations
 
-import signal
 import sys
 import zlib
 from collections.abc import Callable, Iterable
@@ -37,7 +36,7 @@ from imrl_ctrl.config import (
     load_run,
     safety_json,
 )
-from imrl_ctrl.engine import Engine, run_tasks
+from imrl_ctrl.engine import Engine, in_worker, init_worker, run_tasks
 from imrl_ctrl.eval_store import EpisodeRecord, Group, RecordKey, digest
 from imrl_ctrl.types import Policy
 
@@ -246,10 +245,9 @@ def prepare(cfg: EvalConfig) -> Matrix:
     return Matrix(cfg, conds, policies, jobs, config_id)
 
 
-# --- running episodes (in this process or in spawned workers) ----------------------------------------
+# --- running episodes (in this process or in worker processes: imrl_ctrl.engine) ----------------------
 
 _POLICIES: dict[tuple[str, float], Policy] = {}  # this process's policies, by (spec, policy_hz)
-_IN_WORKER = False
 
 
 def cache_policy(spec: str, policy_hz: float, policy: Policy) -> None:
@@ -264,18 +262,9 @@ def _policy(spec: str, policy_hz: float, seed: int) -> Policy:
         from imrl_ctrl.policy_factory import make_policy
 
         _POLICIES[key] = make_policy(spec, policy_hz, seed)[0]
-        if _IN_WORKER and "torch" in sys.modules:  # one thread per worker process: they share the cores
+        if in_worker() and "torch" in sys.modules:  # one thread per worker process: they share the cores
             sys.modules["torch"].set_num_threads(1)
     return _POLICIES[key]
-
-
-def _init_worker() -> None:
-    """Pool initializer: Ctrl-C is the main process's to handle (it stops the workers)."""
-    global _IN_WORKER
-    _IN_WORKER = True
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 def run_episode(job: Job) -> EpisodeRecord:
@@ -314,7 +303,7 @@ def run_episode(job: Job) -> EpisodeRecord:
 def run_jobs(jobs: list[Job], engine: Engine, on_record: Callable[[EpisodeRecord], None]) -> None:
     """Run ``jobs`` on ``engine`` and hand each record to ``on_record`` as it finishes (in finishing
     order; :func:`imrl_ctrl.engine.run_tasks`). The local engine with 1 worker runs in this process."""
-    run_tasks(run_episode, jobs, engine, on_record, initializer=_init_worker, label=_job_label)
+    run_tasks(run_episode, jobs, engine, on_record, initializer=init_worker, label=_job_label)
 
 
 def _job_label(job: Job) -> str:

@@ -1,6 +1,11 @@
 """``imrl-food-images``: render the labelled food-image set (food, property, fullness, mask).
 
 imrl-food-images [--config NAME|PATH] [--out PATH] [--overwrite] [--smoke]
+                 [--engine local|ray] [--ray-address ADDR] [--workers N]
+
+Scenes render in this process, or in parallel (``--workers`` local processes, or one Ray task per
+scene with ``--engine ray``); the driver appends each to the file in scene order, so the file is
+the same whatever the engine.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from imrl_ctrl.config import ConfigError, FoodImagesConfig, load_bowl, load_food, load_food_images, load_robot
+from imrl_ctrl.engine import add_engine_args, engine_from_args
 
 SMOKE = {
     "foods": ["cereal", "water", "jello", "soup"],  # one food of each physical property
@@ -30,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("data/food_images.hdf5"), help="output HDF5 file")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--smoke", action="store_true", help="a tiny set (4 foods, 2 bowls, 2 fills, 48 px) for tests")
+    add_engine_args(p, "scenes")
     return p
 
 
@@ -72,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = resolve(args)
         robot = load_robot("ur3e")
+        engine = engine_from_args(args, args.workers)
     except ConfigError as err:
         print(f"imrl-food-images: error: {err}", file=sys.stderr)
         return 2
@@ -100,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     try:
-        n = generate(cfg, robot, args.out, on_scene)
+        n = generate(cfg, robot, args.out, on_scene, engine)
     finally:
         bar.close()
     preview = write_preview(args.out, args.out.with_suffix(".png"))

@@ -1,9 +1,13 @@
 """``imrl-record``: record demonstrations through the executor into an HDF5 file (robomimic layout).
 
 imrl-record [--config NAME|PATH] [--out PATH] [--policy expert] [--overwrite] [--smoke]
+            [--engine local|ray] [--ray-address ADDR] [--workers N]
 
 Each demo is one scoop from a fresh bowl, run through the full executor and safety layer on
-simulated time (deterministic for its seed). The layout is documented in ``policies/demos.py``
+simulated time (deterministic for its seed). Demos run in this process, or in parallel (``--workers``
+local processes, or one Ray task each with ``--engine ray``); the driver writes each finished demo
+to the file at once, in demo order (a demo that finishes early waits for those before it), so the
+file is the same whatever the engine. The layout is documented in ``policies/demos.py``
 and the README. Exit 0 when every demo ran, 1 if the executor faulted in any (those demos are
 still recorded, with their outcome), 2 for usage/config errors, 130 on Ctrl-C (finished demos kept).
 """
@@ -33,9 +37,11 @@ from imrl_ctrl.config import (
     load_run,
     safety_json,
 )
+from imrl_ctrl.engine import OrderedSink, add_engine_args, engine_from_args, init_worker, run_tasks
 from imrl_ctrl.policy_factory import make_policy
-from imrl_ctrl.recording import DemoWriter, RecordingError, RecordingPolicy, env_args
+from imrl_ctrl.recording import DemoSteps, DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.sim.foods import SceneError
+from imrl_ctrl.sim.metrics import ScoopResult
 
 SMOKE: dict[str, Any] = {"demos_per_food": 1, "render_size_px": 64}
 SMOKE_OUT = Path("data/demos-smoke.hdf5")
@@ -50,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--smoke", action="store_true", help=f"1 demo per food at 64 px, to {SMOKE_OUT} unless --out (for tests)"
     )
+    add_engine_args(p, "demos")
     return p
 
 
@@ -95,6 +102,36 @@ def demo_run_config(base: RunConfig, p: DemoPlan) -> RunConfig:
     return RunConfig.model_validate(
         {**base.model_dump(), "food": p.food, "fill_fraction": p.fill_fraction, "seed": p.seed}
     )
+
+
+@dataclass(frozen=True)
+class DemoJob:
+    """What a worker needs to record one demo: everything resolved in the main process."""
+
+    plan: DemoPlan
+    run: RunConfig
+    bowl: BowlConfig
+    food: FoodConfig
+    robot: RobotConfig
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    plan: DemoPlan
+    steps: DemoSteps | None  # None: the policy returned no target
+    scoop: ScoopResult | None
+    fault: str | None
+
+
+def record_demo(job: DemoJob) -> DemoResult:
+    """Run one demo through the executor with a RecordingPolicy (in any process)."""
+    from imrl_ctrl.episode import run_scoops  # heavy imports only where demos run
+    from imrl_ctrl.telemetry import Telemetry
+
+    cfg = job.run
+    rec = RecordingPolicy(make_policy(cfg.policy, cfg.executor.policy_hz, cfg.seed)[0])
+    res = run_scoops(cfg, job.bowl, job.food, job.robot, rec, Telemetry(), frames=False, masks=True)
+    return DemoResult(job.plan, rec.take(), res.scoops[0] if res.scoops else None, res.fault)
 
 
 def _summary(cfg: RecordConfig, rows: list[tuple[str, int, bool]], writer: DemoWriter, seconds: float) -> str:
@@ -145,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         _, policy_desc = make_policy(base.policy, base.executor.policy_hz, base.seed)
         plans = plan_demos(cfg)
+        engine = engine_from_args(args, args.workers)
         kwargs = {
             "record": cfg.model_dump(mode="json"),
             "run": base.model_dump(mode="json"),
@@ -169,31 +207,35 @@ def main(argv: list[str] | None = None) -> int:
     )
     from tqdm import tqdm
 
-    from imrl_ctrl.episode import run_scoops  # heavy imports after the arguments are checked
-    from imrl_ctrl.telemetry import Telemetry
-
+    jobs = [DemoJob(p, demo_run_config(base, p), bowl, foods[p.food], robot) for p in plans]
     rows: list[tuple[str, int, bool]] = []
     faults = 0
     t0 = time.perf_counter()
-    bar = tqdm(plans, desc="demos", unit="demo", dynamic_ncols=True)
+    bar = tqdm(total=len(plans), desc="demos", unit="demo", dynamic_ncols=True)
+
+    def write(r: DemoResult) -> None:
+        p, steps, scoop = r.plan, r.steps, r.scoop
+        if steps is None:
+            tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): no step recorded, skipped")
+            return
+        writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy)
+        rows.append((p.food, steps.num_samples, bool(scoop and scoop.success)))
+
+    sink = OrderedSink(write, lambda r: r.plan.index)
+
+    def on_demo(r: DemoResult) -> None:
+        nonlocal faults
+        p = r.plan
+        if r.fault:
+            faults += 1
+            tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): executor FAULTED: {r.fault}")
+        sink(r)
+        outcome = r.scoop.outcome if r.scoop else "unscored"
+        bar.set_postfix_str(f"last: {p.food} {outcome}, {r.steps.num_samples if r.steps else 0} steps")
+        bar.update(1)
+
     try:
-        for p in bar:
-            run_cfg = demo_run_config(base, p)
-            rec = RecordingPolicy(make_policy(run_cfg.policy, run_cfg.executor.policy_hz, run_cfg.seed)[0])
-            res = run_scoops(run_cfg, bowl, foods[p.food], robot, rec, Telemetry(), frames=False, masks=True)
-            steps = rec.take()
-            scoop = res.scoops[0] if res.scoops else None
-            if res.fault:
-                faults += 1
-                tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): executor FAULTED: {res.fault}")
-            if steps is None:
-                tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): no step recorded, skipped")
-                continue
-            writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy)
-            success = bool(scoop and scoop.success)
-            rows.append((p.food, steps.num_samples, success))
-            outcome = scoop.outcome if scoop else "unscored"
-            bar.set_postfix_str(f"last: {p.food} {outcome}, {steps.num_samples} steps")
+        run_tasks(record_demo, jobs, engine, on_demo, initializer=init_worker, label=lambda j: f"demo {j.plan.index}")
     except KeyboardInterrupt:
         bar.close()
         print(_summary(cfg, rows, writer, time.perf_counter() - t0))

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import h5py
@@ -34,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl.config import FoodImagesConfig, RobotConfig, available, load_bowl, load_food
+from imrl_ctrl.engine import Engine, OrderedSink, init_worker, run_tasks
 from imrl_ctrl.sim.cameras import Cameras
 from imrl_ctrl.sim.labels import scene_labels
 from imrl_ctrl.sim.scene import SceneSpec, World
@@ -194,19 +196,32 @@ def generate(
     robot: RobotConfig,
     out: Path,
     on_scene: Callable[[SceneImages], None] | None = None,
+    engine: Engine | None = None,
 ) -> int:
-    """Render every scene of ``cfg`` into ``out``; returns the number of images."""
+    """Render every scene of ``cfg`` into ``out`` on ``engine`` (default: this process); returns
+    the number of images. ``on_scene`` sees each scene as it finishes; the file gets them in
+    scene order (one that finishes early waits for those before it)."""
     jobs = plan_scenes(cfg)
     foods = list(dict.fromkeys(j.food for j in jobs))
     bowls = list(dict.fromkeys(j.bowl for j in jobs))
     props = {f: load_food(f).property for f in foods}
     writer = FoodImageWriter(out, cfg, foods, bowls)
+    sink: OrderedSink[SceneImages] = OrderedSink(lambda s: writer.append(s, props[s.job.food]), lambda s: s.job.index)
+
+    def finished(scene: SceneImages) -> None:
+        sink(scene)
+        if on_scene is not None:
+            on_scene(scene)
+
     try:
-        for job in jobs:
-            scene = render_scene(cfg, robot, job)
-            writer.append(scene, props[job.food])
-            if on_scene is not None:
-                on_scene(scene)
+        run_tasks(
+            partial(render_scene, cfg, robot),
+            jobs,
+            engine or Engine(),
+            finished,
+            initializer=init_worker,
+            label=lambda j: f"scene {j.index} ({j.food} in {j.bowl}, fill {j.fill_fraction})",
+        )
     finally:
         writer.close(complete=writer.count == len(jobs) * cfg.views_per_scene)
     return writer.count

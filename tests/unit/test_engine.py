@@ -1,0 +1,61 @@
+"""The engine abstraction without Ray: option checks, in-order writing, errors passing through, and
+that the local engine never imports Ray."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from imrl_ctrl.engine import Engine, EngineError, OrderedSink, run_tasks
+
+
+def _square(x: int) -> int:
+    if x < 0:
+        raise ValueError(f"negative: {x}")
+    return x * x
+
+
+def test_options_are_checked() -> None:
+    with pytest.raises(EngineError, match=r"--ray-address .* needs --engine ray"):
+        Engine("local", 1, "10.0.0.1:6379")
+    with pytest.raises(EngineError, match="--workers 0"):
+        Engine("ray", 0)
+    assert Engine("ray", 2).describe() == "ray, a local runtime of 2 CPUs"
+
+
+def test_the_ordered_sink_writes_in_item_order() -> None:
+    written: list[int] = []
+    sink = OrderedSink(written.append, lambda r: r)
+    for r in (2, 0, 3, 1, 4):
+        sink(r)
+    assert written == [0, 1, 2, 3, 4] and sink.waiting == 0
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_local_results_and_errors(workers: int) -> None:
+    got: list[int] = []
+    run_tasks(_square, [1, 2, 3], Engine("local", workers), got.append)
+    assert sorted(got) == [1, 4, 9]
+    with pytest.raises(ValueError, match="negative: -1"):
+        run_tasks(_square, [1, -1], Engine("local", workers), got.append)
+
+
+def test_ray_address_without_the_ray_engine_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from imrl_ctrl.cli.eval import main
+
+    assert main(["--smoke", "--policy", "expert", "--ray-address", "auto", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "imrl-eval: error: --ray-address auto: needs --engine ray"
+
+
+def test_the_local_engine_does_not_import_ray() -> None:
+    code = (
+        "import sys, imrl_ctrl.cli.eval, imrl_ctrl.cli.record, imrl_ctrl.cli.food_images, imrl_ctrl.engine; "
+        "assert 'ray' not in sys.modules, 'ray imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -20,8 +20,9 @@ import multiprocessing
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Generic, Literal, TypeVar
 
@@ -123,6 +124,18 @@ def engine_from_args(args: argparse.Namespace, workers: int | None) -> Engine:
     kind: EngineKind = args.engine
     n = workers if workers is not None else (1 if kind == "local" else os.cpu_count() or 1)
     return Engine(kind, n, args.ray_address)
+
+
+@contextmanager
+def session(engine: Engine) -> Iterator[None]:
+    """One runtime for several ``run_tasks`` calls (Ray: started once, not once per call)."""
+    if engine.kind != "ray":
+        yield
+        return
+    from imrl_ctrl.ray_engine import runtime
+
+    with runtime(engine):
+        yield
 
 
 def run_tasks(

@@ -1,0 +1,128 @@
+"""``imrl-sweep``: train a list of policy variants x seeds as tasks, then evaluate them.
+
+imrl-sweep CONFIG [--out DIR] [--engine local|ray] [--ray-address ADDR] [--workers N] [--train-only]
+
+CONFIG: a name in configs/sweep/ or a YAML path (:mod:`imrl_ctrl.sweep`). Every (variant, seed) is
+one training task (``--engine ray``: a Ray task that asks for a GPU where the cluster has one, and
+runs on CPU otherwise) writing ``OUT/VARIANT/seed-SEED`` as imrl-train does; a finished run is
+kept, never redone. Then imrl-eval evaluates every run's policy (and the config's ``eval.policies``)
+on the same engine into ``OUT/eval``, and ``OUT/sweep.json`` lists the runs. Exit 0 when every run
+trained and the evaluation finished, 2 for usage/config errors (a run that fails is reported once,
+with its log), 130 on Ctrl-C (finished runs are kept); otherwise imrl-eval's exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from imrl_ctrl.config import ConfigError, load_yaml, parse_model
+from imrl_ctrl.engine import Engine, Resources, add_engine_args, engine_from_args, init_worker, run_tasks, session
+from imrl_ctrl.sweep import SweepConfig, SweepEvalConfig, TrainResult, TrainRun, plan_runs, sweep_config_path, train_run
+
+TRAIN_RESOURCES = Resources(num_cpus=1.0, num_gpus=1.0)  # the GPU only where the cluster has one
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="imrl-sweep", description="Train policy variants x seeds, then evaluate them.")
+    p.add_argument("config", metavar="CONFIG", help="a name in configs/sweep/ or a YAML path")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output root (default: the config's out)")
+    p.add_argument("--train-only", action="store_true", help="train the runs, do not evaluate them")
+    add_engine_args(p, "training runs (and episodes)")
+    return p
+
+
+def eval_argv(e: SweepEvalConfig, runs: list[TrainRun], out: Path, args: argparse.Namespace) -> list[str]:
+    """The imrl-eval command line of the sweep's evaluation."""
+    argv = ["--config", e.config, "--policy", *[str(r.policy) for r in runs], *e.policies, "--out", str(out / "eval")]
+    argv += ["--engine", args.engine] + (["--ray-address", args.ray_address] if args.ray_address else [])
+    workers = e.workers if e.workers is not None else args.workers
+    argv += (["--smoke"] if e.smoke else []) + (["--only", *e.only] if e.only else [])
+    argv += (["--episodes", str(e.episodes)] if e.episodes else []) + (["--workers", str(workers)] if workers else [])
+    return argv
+
+
+def _write_summary(out: Path, runs: list[TrainRun], trained: dict[str, TrainResult]) -> Path:
+    rows = [
+        {
+            "variant": r.variant,
+            "seed": r.seed,
+            "folder": str(r.folder),
+            "policy": str(r.policy),
+            "finished": r.finished,
+            "trained_now_s": round(trained[r.name].seconds, 1) if r.name in trained else None,
+        }
+        for r in runs
+    ]
+    path = out / "sweep.json"
+    path.write_text(json.dumps({"runs": rows, "eval": str(out / "eval")}, indent=2) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        path = sweep_config_path(args.config)
+        if not path.is_file():
+            raise ConfigError(f"sweep config {path} does not exist; shipped: configs/sweep/tiny.yaml")
+        cfg = parse_model(SweepConfig, load_yaml(path), str(path))
+        out = args.out or Path(cfg.out)
+        engine: Engine = engine_from_args(args, args.workers)
+        out.mkdir(parents=True, exist_ok=True)
+    except ConfigError as err:
+        print(f"imrl-sweep: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"imrl-sweep: error: cannot create {args.out or cfg.out}: {err.strerror}", file=sys.stderr)
+        return 2
+    runs = plan_runs(cfg, out)
+    todo = [r for r in runs if not r.finished]
+    print(
+        f"imrl-sweep: {len(cfg.variants)} variants x {len(cfg.seeds)} seeds = {len(runs)} runs, "
+        f"{len(runs) - len(todo)} finished (kept), {len(todo)} to train; engine {engine.describe()}, out {out}"
+    )
+    from tqdm import tqdm
+
+    trained: dict[str, TrainResult] = {}
+    bar = tqdm(total=len(todo), desc="runs", unit="run", dynamic_ncols=True, disable=not todo)
+
+    def on_run(res: TrainResult) -> None:
+        trained[res.run.name] = res
+        bar.set_postfix_str(f"last: {res.run.name} ({res.seconds:.0f} s)")
+        bar.update(1)
+
+    t0 = time.perf_counter()
+    try:
+        with session(engine):
+            try:
+                run_tasks(
+                    train_run,
+                    todo,
+                    engine,
+                    on_run,
+                    initializer=init_worker,
+                    resources=TRAIN_RESOURCES,
+                    label=lambda r: f"run {r.name}",
+                )
+            finally:
+                bar.close()
+                summary = _write_summary(out, runs, trained)
+            print(f"imrl-sweep: trained {len(trained)} runs in {time.perf_counter() - t0:.0f} s; wrote {summary}")
+            if cfg.eval is None or args.train_only:
+                return 0
+            from imrl_ctrl.cli.eval import main as eval_main
+
+            return eval_main(eval_argv(cfg.eval, runs, out, args))
+    except KeyboardInterrupt:
+        print(f"imrl-sweep: interrupted; the {len(trained)} runs trained now are kept in {out}", file=sys.stderr)
+        return 130
+    except ConfigError as err:
+        print(f"imrl-sweep: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,67 @@
+"""imrl-sweep configs/sweep/tiny.yaml on tiny rendered data: 2 variants trained into their own
+folders and evaluated beside the expert; a rerun redoes nothing; a run whose config is bad is
+reported once with exit code 2."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torchvision  # noqa: F401  before the renders below: its triton import segfaults after EGL rendering
+import yaml
+
+from imrl_ctrl.cli.food_images import main as food_images_main
+from imrl_ctrl.cli.record import main as record_main
+from imrl_ctrl.cli.sweep import main as sweep_main
+from imrl_ctrl.config import CONFIG_ROOT
+from imrl_ctrl.eval_store import EPISODES_FILE
+
+pytestmark = pytest.mark.sim
+TINY = CONFIG_ROOT / "sweep" / "tiny.yaml"
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The data tiny.yaml names (data/food_images.hdf5, data/demos.hdf5), rendered small."""
+    d = tmp_path_factory.mktemp("sweep")
+    (d / "fi.yaml").write_text(
+        "foods: [cereal, water]\nbowls: [white_circular]\nfill_fractions: [0.3, 0.6]\n"
+        "views_per_scene: 2\nsize_px: 32\nholdout_fraction: 0.5\n"
+    )
+    (d / "rec.yaml").write_text("foods: [cereal]\ndemos_per_food: 1\nrender_size_px: 48\n")
+    assert food_images_main(["--config", str(d / "fi.yaml"), "--out", str(d / "data" / "food_images.hdf5")]) == 0
+    assert record_main(["--config", str(d / "rec.yaml"), "--out", str(d / "data" / "demos.hdf5")]) == 0
+    return d
+
+
+def test_a_sweep_trains_every_run_once_then_evaluates_them(
+    workdir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(workdir)
+    assert sweep_main([str(TINY), "--workers", "2"]) == 0
+    out = Path("runs/sweep-tiny")
+    runs = json.loads((out / "sweep.json").read_text())["runs"]
+    assert [(r["variant"], r["seed"], r["finished"]) for r in runs] == [("full", 0, True), ("no_temporal", 0, True)]
+    for r in runs:
+        assert Path(r["policy"], "model.safetensors").is_file() and Path(r["folder"], "train.log").is_file()
+    recs = [json.loads(line) for line in (out / "eval" / EPISODES_FILE).read_text().splitlines()]
+    assert sorted(r["policy"] for r in recs) == sorted([r["policy"] for r in runs] + ["expert"])
+    stamp = [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs]
+    capsys.readouterr()
+    assert sweep_main([str(TINY)]) == 0  # nothing is redone
+    io = capsys.readouterr().out
+    assert "2 finished (kept), 0 to train" in io and "reusing 3 finished episodes" in io
+    assert [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs] == stamp
+
+
+def test_a_bad_run_config_is_reported_once_with_exit_code_2(
+    workdir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(workdir)
+    cfg = yaml.safe_load(TINY.read_text())
+    cfg.update(out="runs/bad", variants=[{"name": "typo", "set": {"representation.optim.epochz": 1}}])
+    Path("bad.yaml").write_text(yaml.safe_dump(cfg))
+    assert sweep_main(["bad.yaml"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("imrl-sweep: error: run typo/seed-0: imrl-train exited with 2") == 1 and "epochz" in err

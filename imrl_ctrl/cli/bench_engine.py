@@ -1,0 +1,141 @@
+"""``imrl-bench-engine``: the cost of ``--engine ray`` against the local pool, on this machine.
+
+imrl-bench-engine [--episodes N] [--policy SPEC ...] [--out docs/bench_engine.json]
+
+Runs the same N one-scoop smoke-sized episodes (seen: white_circular x cereal; the expert by
+default) four ways: local 1 worker (in this process), local 2 workers (spawn pool), Ray with a
+local runtime of 1 CPU and of 2 CPUs; Ray's runtime start is timed apart from the episodes. It
+checks that every way gives the same records (minus their wall-clock fields), and writes the wall
+times, the per-episode overhead of Ray against the local engine with as many workers, the 1 vs 2
+worker speed-up and a projection of the full comparison (configs/eval/default.yaml) onto N nodes.
+A benchmark, not a test: the numbers move with the load on the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.config import load_yaml, parse_model, resolve_path
+from imrl_ctrl.engine import Engine, session
+from imrl_ctrl.eval_store import EpisodeRecord
+from imrl_ctrl.evaluation import ConditionSetConfig, EvalConfig, Job, plan, prepare, run_jobs
+
+TIMING = ("act_ms_p50", "act_ms_p99", "wall_seconds")
+WAYS: tuple[tuple[str, str, int], ...] = (
+    ("local_1", "local", 1),
+    ("local_2", "local", 2),
+    ("ray_1", "ray", 1),
+    ("ray_2", "ray", 2),
+)
+
+
+def _outcome(r: EpisodeRecord) -> dict[str, Any]:
+    d = r.to_json()
+    return {k: v for k, v in d.items() if k not in TIMING}
+
+
+def _run(jobs: list[Job], kind: str, workers: int) -> dict[str, Any]:
+    engine = Engine("ray" if kind == "ray" else "local", workers)
+    records: list[EpisodeRecord] = []
+    t0 = time.perf_counter()
+    with session(engine):
+        t1 = time.perf_counter()
+        run_jobs(jobs, engine, records.append)
+        t2 = time.perf_counter()
+    return {
+        "engine": kind,
+        "workers": workers,
+        "startup_s": round(t1 - t0, 3),
+        "episodes_s": round(t2 - t1, 3),
+        "episode_compute_s": round(sum(r.wall_seconds for r in records), 3),
+        "records": sorted((_outcome(r) for r in records), key=lambda d: json.dumps(d, sort_keys=True)),
+    }
+
+
+def project(per_scoop_s: float, nodes: list[int], cores_per_node: int, cfg: EvalConfig) -> list[dict[str, Any]]:
+    """The wall time of ``cfg``'s matrix on N nodes: every episode costs its scoops x
+    ``per_scoop_s`` on one core, tasks are packed greedily longest first, no other overhead."""
+    costs = sorted((t.condition.scoops * per_scoop_s for t in plan(cfg)), reverse=True)
+    rows = []
+    for n in nodes:
+        slots = [0.0] * (n * cores_per_node)
+        for c in costs:
+            i = min(range(len(slots)), key=slots.__getitem__)
+            slots[i] += c
+        rows.append({"nodes": n, "cores": n * cores_per_node, "wall_s": round(max(slots), 1)})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="imrl-bench-engine", description="Ray against the local pool, same episodes.")
+    p.add_argument("--episodes", type=int, default=4, help="one-scoop episodes per way (default 4)")
+    p.add_argument("--policy", nargs="+", default=["expert"], help="policies (default: expert)")
+    p.add_argument("--cores-per-node", type=int, default=16, help="for the cluster projection (default 16)")
+    p.add_argument("--out", type=Path, default=Path("docs/bench_engine.json"), help="the JSON written")
+    args = p.parse_args(argv)
+    if args.episodes < 2:
+        print("imrl-bench-engine: error: --episodes must be at least 2 (2 workers need 2 episodes)", file=sys.stderr)
+        return 2
+    seen = ConditionSetConfig(bowls=["white_circular"], foods=["cereal"], episodes=args.episodes)
+    cfg = EvalConfig(policies=args.policy, seen=seen)
+    jobs = prepare(cfg).jobs
+    results = {}
+    for name, kind, workers in WAYS:
+        print(f"imrl-bench-engine: {name}: {len(jobs)} episodes ...", flush=True)
+        results[name] = _run(jobs, kind, workers)
+        r = results[name]
+        print(f"  startup {r['startup_s']:.2f} s, episodes {r['episodes_s']:.2f} s", flush=True)
+    same = all(r["records"] == results["local_1"]["records"] for r in results.values())
+    n = len(jobs)
+    per_ep = {k: r["episodes_s"] / n for k, r in results.items()}
+    summary = {
+        "same_records": same,
+        "per_episode_s": {k: round(v, 3) for k, v in per_ep.items()},
+        "ray_over_local_1": round(results["ray_1"]["episodes_s"] / results["local_1"]["episodes_s"], 3),
+        "ray_over_local_2": round(results["ray_2"]["episodes_s"] / results["local_2"]["episodes_s"], 3),
+        "ray_overhead_per_episode_s_1": round(per_ep["ray_1"] - per_ep["local_1"], 3),
+        "ray_overhead_per_episode_s_2": round(per_ep["ray_2"] - per_ep["local_2"], 3),
+        "speedup_2_over_1_local": round(results["local_1"]["episodes_s"] / results["local_2"]["episodes_s"], 3),
+        "speedup_2_over_1_ray": round(results["ray_1"]["episodes_s"] / results["ray_2"]["episodes_s"], 3),
+        "ray_startup_s": results["ray_2"]["startup_s"],
+    }
+    per_scoop = results["local_1"]["episode_compute_s"] / n  # one-scoop episodes: one core's cost of a scoop
+    default = parse_model(EvalConfig, load_yaml(resolve_path("eval", "default")), "configs/eval/default.yaml")
+    nodes = [1, 2, 4, 8, 16]
+    overhead = float(summary["ray_overhead_per_episode_s_1"])
+    projection = {
+        "assumptions": (
+            f"configs/eval/default.yaml with the measured {per_scoop:.2f} s of one core per scoop for every policy "
+            f"(measured on {args.policy}; a learned policy that renders camera frames costs more), an AFS run of K "
+            f"scoops = K x that, {args.cores_per_node} cores per node each running one episode, tasks packed "
+            "longest first, Ray's measured per-episode overhead added, its startup and the report ignored"
+        ),
+        "per_scoop_s": round(per_scoop, 3),
+        "episodes": len(plan(default)),
+        "rows": project(per_scoop + max(0.0, overhead), nodes, args.cores_per_node, default),
+    }
+    doc = {
+        "command": "imrl-bench-engine " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "episodes": n,
+        "policies": args.policy,
+        "ways": {k: {kk: vv for kk, vv in r.items() if kk != "records"} for k, r in results.items()},
+        "summary": summary,
+        "projection": projection,
+        "note": "a shared 2-core machine: another process's load moves these numbers",
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+    for row in projection["rows"]:
+        print(f"  {row['nodes']:>3} nodes ({row['cores']} cores): {row['wall_s'] / 60:.1f} min")
+    print(f"wrote {args.out}")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -153,6 +153,8 @@ def run_tasks(
     module-level functions (or partials of them) so that workers can import them; ``label`` names
     an item in errors. On any exception (Ctrl-C included) the workers are stopped and the exception
     propagates; results already handed on stay handed on."""
+    if not items:  # nothing to run: no pool, no Ray runtime
+        return
     if engine.kind == "ray":
         from imrl_ctrl.ray_engine import run_ray_tasks
 

@@ -47,20 +47,26 @@ def _run(jobs: list[Job], kind: str, workers: int) -> dict[str, Any]:
         t1 = time.perf_counter()
         run_jobs(jobs, engine, records.append)
         t2 = time.perf_counter()
+    compute = sum(r.wall_seconds for r in records)
     return {
         "engine": kind,
         "workers": workers,
         "startup_s": round(t1 - t0, 3),
         "episodes_s": round(t2 - t1, 3),
-        "episode_compute_s": round(sum(r.wall_seconds for r in records), 3),
+        "episode_compute_s": round(compute, 3),
+        # the wall time not spent inside episodes (worker start, imports, transfer, scheduling), per episode:
+        # less moved by the machine's load than the wall times themselves
+        "outside_per_episode_s": round((t2 - t1 - compute / min(workers, len(jobs))) / len(jobs), 3),
         "records": sorted((_outcome(r) for r in records), key=lambda d: json.dumps(d, sort_keys=True)),
     }
 
 
-def project(per_scoop_s: float, nodes: list[int], cores_per_node: int, cfg: EvalConfig) -> list[dict[str, Any]]:
-    """The wall time of ``cfg``'s matrix on N nodes: every episode costs its scoops x
-    ``per_scoop_s`` on one core, tasks are packed greedily longest first, no other overhead."""
-    costs = sorted((t.condition.scoops * per_scoop_s for t in plan(cfg)), reverse=True)
+def project(
+    per_scoop_s: dict[str, float], overhead_s: float, nodes: list[int], cores_per_node: int, cfg: EvalConfig
+) -> list[dict[str, Any]]:
+    """The wall time of ``cfg``'s matrix on N nodes: an episode of policy P costs its scoops x
+    ``per_scoop_s[P]`` + ``overhead_s`` on one core, tasks packed greedily longest first."""
+    costs = sorted((t.condition.scoops * per_scoop_s[t.policy] + overhead_s for t in plan(cfg)), reverse=True)
     rows = []
     for n in nodes:
         slots = [0.0] * (n * cores_per_node)
@@ -69,6 +75,16 @@ def project(per_scoop_s: float, nodes: list[int], cores_per_node: int, cfg: Eval
             slots[i] += c
         rows.append({"nodes": n, "cores": n * cores_per_node, "wall_s": round(max(slots), 1)})
     return rows
+
+
+def scoop_costs(cfg: EvalConfig) -> dict[str, float]:
+    """One core's seconds per scoop of each of ``cfg``'s policies: one seen one-scoop episode each,
+    in this process (the episode's own wall_seconds)."""
+    seen = ConditionSetConfig(bowls=["white_circular"], foods=["cereal"], episodes=1)
+    one = EvalConfig(policies=cfg.policies, run=cfg.run, safety=cfg.safety, fill_fraction=cfg.fill_fraction, seen=seen)
+    records: list[EpisodeRecord] = []
+    run_jobs(prepare(one).jobs, Engine(), records.append)
+    return {r.policy: r.wall_seconds for r in records}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,21 +119,29 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_2_over_1_local": round(results["local_1"]["episodes_s"] / results["local_2"]["episodes_s"], 3),
         "speedup_2_over_1_ray": round(results["ray_1"]["episodes_s"] / results["ray_2"]["episodes_s"], 3),
         "ray_startup_s": results["ray_2"]["startup_s"],
+        "outside_per_episode_s": {k: r["outside_per_episode_s"] for k, r in results.items()},
+        "ray_extra_outside_per_episode_s_2": round(
+            results["ray_2"]["outside_per_episode_s"] - results["local_2"]["outside_per_episode_s"], 3
+        ),
     }
-    per_scoop = results["local_1"]["episode_compute_s"] / n  # one-scoop episodes: one core's cost of a scoop
     default = parse_model(EvalConfig, load_yaml(resolve_path("eval", "default")), "configs/eval/default.yaml")
+    print(f"imrl-bench-engine: one episode of each of {default.policies} for the projection ...", flush=True)
+    per_scoop = scoop_costs(default)
+    overhead = max(0.0, float(results["ray_2"]["outside_per_episode_s"]))
     nodes = [1, 2, 4, 8, 16]
-    overhead = float(summary["ray_overhead_per_episode_s_1"])
+    rows = project(per_scoop, overhead, nodes, args.cores_per_node, default)
     projection = {
         "assumptions": (
-            f"configs/eval/default.yaml with the measured {per_scoop:.2f} s of one core per scoop for every policy "
-            f"(measured on {args.policy}; a learned policy that renders camera frames costs more), an AFS run of K "
-            f"scoops = K x that, {args.cores_per_node} cores per node each running one episode, tasks packed "
-            "longest first, Ray's measured per-episode overhead added, its startup and the report ignored"
+            "configs/eval/default.yaml; one core's cost per scoop of each policy measured on one seen one-scoop "
+            "episode (per_scoop_s); an AFS run of K scoops costs K x that; Ray's measured time outside episodes "
+            "(outside_per_episode_s of ray_2, floored at 0) added to every episode; "
+            f"{args.cores_per_node} cores per node, one episode per core, tasks packed longest first; Ray's "
+            "startup, the driver and the report ignored; the nodes as fast as this machine"
         ),
-        "per_scoop_s": round(per_scoop, 3),
+        "per_scoop_s": {k: round(v, 3) for k, v in per_scoop.items()},
         "episodes": len(plan(default)),
-        "rows": project(per_scoop + max(0.0, overhead), nodes, args.cores_per_node, default),
+        "one_core_s": round(sum(t.condition.scoops * per_scoop[t.policy] for t in plan(default)), 1),
+        "rows": rows,
     }
     doc = {
         "command": "imrl-bench-engine " + " ".join(argv if argv is not None else sys.argv[1:]),
@@ -131,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
-    for row in projection["rows"]:
+    for row in rows:
         print(f"  {row['nodes']:>3} nodes ({row['cores']} cores): {row['wall_s'] / 60:.1f} min")
     print(f"wrote {args.out}")
     return 0 if same else 1

@@ -1,7 +1,7 @@
 """imrl-eval --engine ray on a local Ray cluster of 2 CPUs that this module starts and stops: the
 same records as the local engine, a worker killed mid-episode (a real SIGKILL) retried with every
 episode recorded exactly once, an interrupted run resumed from its store, and a bad config
-reported once with exit code 2 (not retried)."""
+reported once with exit code 2 (not retried); imrl-food-images on Ray writes the local engine's file."""
 
 from __future__ import annotations
 
@@ -92,3 +92,23 @@ def test_a_bad_config_is_reported_once_with_exit_code_2(
     err = capsys.readouterr().err
     assert err.count("too low for particles") == 1 and "imrl-eval: error: fill_fraction 0.001" in err
     assert (tmp_path / "bad" / EPISODES_FILE).read_text() == ""
+
+
+def test_ray_food_images_are_the_local_engines(cluster: None, tmp_path: Path) -> None:
+    """Scenes finish in any order on Ray; the driver writes them in scene order: the same file."""
+    import h5py
+    import numpy as np
+
+    from imrl_ctrl.cli.food_images import main as food_images_main
+
+    cfg = tmp_path / "fi.yaml"
+    cfg.write_text(
+        "foods: [cereal, water]\nbowls: [white_circular]\nfill_fractions: [0.3, 0.6]\nviews_per_scene: 1\nsize_px: 32\n"
+    )
+    files = {engine: tmp_path / f"{engine}.hdf5" for engine in ("local", "ray")}
+    for engine, out in files.items():
+        assert food_images_main(["--config", str(cfg), "--out", str(out), "--engine", engine]) == 0
+    with h5py.File(files["local"]) as a, h5py.File(files["ray"]) as b:
+        assert sorted(a) == sorted(b) and dict(a.attrs) == dict(b.attrs) and a["images"].shape[0] == 4
+        for name in a:
+            assert np.array_equal(a[name][()], b[name][()]), name

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import socket
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -60,6 +61,20 @@ def _call(fn: Callable[[T], R], initializer: Callable[[], None] | None, item: T,
 _remote_call: Any = ray.remote(_call)
 
 
+def _probe(address: str) -> None:
+    """Fail at once when nothing listens at a HOST:PORT address (ray.init would wait for minutes)."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "://" in address:
+        return  # 'auto' or a ray:// client address: Ray resolves those itself
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as err:
+        raise EngineError(
+            f"--ray-address {address}: nothing answers there ({err.strerror or err}); start the cluster's head with "
+            f"`ray start --head --port {port}` (README: Running on a cluster)"
+        ) from None
+
+
 @contextmanager
 def runtime(engine: Engine) -> Iterator[None]:
     """Ray, initialised for ``engine`` for the duration (see the module docstring)."""
@@ -67,6 +82,8 @@ def runtime(engine: Engine) -> Iterator[None]:
         yield
         return
     opts: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING}
+    if engine.address is not None:
+        _probe(engine.address)
     try:
         if engine.address is not None:
             ray.init(address=engine.address, **opts)

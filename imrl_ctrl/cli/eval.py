@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from imrl_ctrl.config import ConfigError, load_yaml, parse_model, resolve_path
-from imrl_ctrl.engine import Engine, add_engine_args
+from imrl_ctrl.engine import Engine, EngineError, add_engine_args
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeLog, EpisodeRecord, RecordKey, read_records, reusable
 from imrl_ctrl.evaluation import GROUPS, EvalConfig, Matrix, prepare, run_jobs, run_order
 
@@ -198,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             run_jobs(todo, engine, on_record)
         except KeyboardInterrupt:
             code = 130
-        except SceneError as err:  # a scene that cannot be built from these parameters
+        except (SceneError, EngineError) as err:  # a scene that cannot be built; no Ray cluster at the address
+            bar.close()  # the error on a line of its own
             print(f"imrl-eval: error: {err}", file=sys.stderr)
             code = 2
         except Exception as err:  # a bug: write the tables from what finished, then show the traceback

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from imrl_ctrl.config import ConfigError, FoodImagesConfig, load_bowl, load_food, load_food_images, load_robot
-from imrl_ctrl.engine import add_engine_args, engine_from_args
+from imrl_ctrl.engine import EngineError, add_engine_args, engine_from_args
 
 SMOKE = {
     "foods": ["cereal", "water", "jello", "soup"],  # one food of each physical property
@@ -109,6 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         n = generate(cfg, robot, args.out, on_scene, engine)
+    except EngineError as err:  # no Ray cluster at the address
+        print(f"imrl-food-images: error: {err}", file=sys.stderr)
+        return 2
     finally:
         bar.close()
     preview = write_preview(args.out, args.out.with_suffix(".png"))

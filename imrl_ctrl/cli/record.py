@@ -37,7 +37,7 @@ from imrl_ctrl.config import (
     load_run,
     safety_json,
 )
-from imrl_ctrl.engine import OrderedSink, add_engine_args, engine_from_args, init_worker, run_tasks
+from imrl_ctrl.engine import EngineError, OrderedSink, add_engine_args, engine_from_args, init_worker, run_tasks
 from imrl_ctrl.policy_factory import make_policy
 from imrl_ctrl.recording import DemoSteps, DemoWriter, RecordingError, RecordingPolicy, env_args
 from imrl_ctrl.sim.foods import SceneError
@@ -241,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         print(_summary(cfg, rows, writer, time.perf_counter() - t0))
         print(f"imrl-record: interrupted; the {writer.demos} finished demos are kept in {writer.path}", file=sys.stderr)
         return 130
-    except SceneError as err:  # a scene that cannot be built from these parameters
+    except (SceneError, EngineError) as err:  # a scene that cannot be built; no Ray cluster at the address
         bar.close()
         print(f"imrl-record: error: {err} (the {writer.demos} finished demos are kept)", file=sys.stderr)
         return 2

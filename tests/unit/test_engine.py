@@ -59,3 +59,20 @@ def test_the_local_engine_does_not_import_ray() -> None:
         "assert 'ray' not in sys.modules, 'ray imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_ray_address_where_nothing_listens_is_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    from imrl_ctrl.cli.eval import main
+
+    argv = ["--smoke", "--policy", "expert", "--engine", "ray", "--ray-address", f"127.0.0.1:{port}"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"imrl-eval: error: --ray-address 127.0.0.1:{port}: nothing answers there" in err
+    assert "ray start --head" in err

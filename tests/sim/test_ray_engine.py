@@ -106,8 +106,8 @@ def test_ray_food_images_are_the_local_engines(cluster: None, tmp_path: Path) ->
         "foods: [cereal, water]\nbowls: [white_circular]\nfill_fractions: [0.3, 0.6]\nviews_per_scene: 1\nsize_px: 32\n"
     )
     files = {engine: tmp_path / f"{engine}.hdf5" for engine in ("local", "ray")}
-    for engine, out in files.items():
-        assert food_images_main(["--config", str(cfg), "--out", str(out), "--engine", engine]) == 0
+    for engine, out in files.items():  # 2 local workers: no EGL rendering here (a later torchvision import crashes)
+        assert food_images_main(["--config", str(cfg), "--out", str(out), "--engine", engine, "--workers", "2"]) == 0
     with h5py.File(files["local"]) as a, h5py.File(files["ray"]) as b:
         assert sorted(a) == sorted(b) and dict(a.attrs) == dict(b.attrs) and a["images"].shape[0] == 4
         for name in a:

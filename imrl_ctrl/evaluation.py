@@ -17,12 +17,9 @@ early) counts as a failure: not a success, counted in SFR, nothing scooped.
 
 from __future__ import annotations
 
-import multiprocessing
-import signal
 import sys
 import zlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -39,6 +36,7 @@ from imrl_ctrl.config import (
     load_run,
     safety_json,
 )
+from imrl_ctrl.engine import Engine, in_worker, init_worker, run_tasks
 from imrl_ctrl.eval_store import EpisodeRecord, Group, RecordKey, digest
 from imrl_ctrl.types import Policy
 
@@ -247,10 +245,9 @@ def prepare(cfg: EvalConfig) -> Matrix:
     return Matrix(cfg, conds, policies, jobs, config_id)
 
 
-# --- running episodes (in this process or in spawned workers) ----------------------------------------
+# --- running episodes (in this process or in worker processes: imrl_ctrl.engine) ----------------------
 
 _POLICIES: dict[tuple[str, float], Policy] = {}  # this process's policies, by (spec, policy_hz)
-_IN_WORKER = False
 
 
 def cache_policy(spec: str, policy_hz: float, policy: Policy) -> None:
@@ -265,18 +262,9 @@ def _policy(spec: str, policy_hz: float, seed: int) -> Policy:
         from imrl_ctrl.policy_factory import make_policy
 
         _POLICIES[key] = make_policy(spec, policy_hz, seed)[0]
-        if _IN_WORKER and "torch" in sys.modules:  # one thread per worker process: they share the cores
+        if in_worker() and "torch" in sys.modules:  # one thread per worker process: they share the cores
             sys.modules["torch"].set_num_threads(1)
     return _POLICIES[key]
-
-
-def _init_worker() -> None:
-    """Pool initializer: Ctrl-C is the main process's to handle (it stops the workers)."""
-    global _IN_WORKER
-    _IN_WORKER = True
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 def run_episode(job: Job) -> EpisodeRecord:
@@ -312,31 +300,12 @@ def run_episode(job: Job) -> EpisodeRecord:
     )
 
 
-def run_jobs(jobs: list[Job], workers: int, on_record: Callable[[EpisodeRecord], None]) -> None:
-    """Run ``jobs`` and hand each record to ``on_record`` as it finishes (in finishing order).
+def run_jobs(jobs: list[Job], engine: Engine, on_record: Callable[[EpisodeRecord], None]) -> None:
+    """Run ``jobs`` on ``engine`` and hand each record to ``on_record`` as it finishes (in finishing
+    order; :func:`imrl_ctrl.engine.run_tasks`). The local engine with 1 worker runs in this process."""
+    run_tasks(run_episode, jobs, engine, on_record, initializer=init_worker, label=_job_label)
 
-    ``workers`` 1 runs in this process; more use a spawn-context process pool. On any exception
-    (Ctrl-C included) the workers are stopped and the exception propagates; records already
-    handed on stay handed on.
-    """
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            on_record(run_episode(job))
-        return
-    ctx = multiprocessing.get_context("spawn")  # torch and EGL do not survive fork well
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker)
-    try:
-        pending: set[Future[EpisodeRecord]] = {pool.submit(run_episode, job) for job in jobs}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                on_record(fut.result())
-    except BaseException:
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            p.join(timeout=10)
-        raise
-    pool.shutdown()
+
+def _job_label(job: Job) -> str:
+    t, c = job.task, job.task.condition
+    return f"episode {c.key} #{t.index} of policy {t.policy}"

@@ -23,7 +23,7 @@ from typing import Any
 from imrl_ctrl.config import load_yaml, parse_model, resolve_path
 from imrl_ctrl.engine import Engine, session
 from imrl_ctrl.eval_store import EpisodeRecord
-from imrl_ctrl.evaluation import ConditionSetConfig, EvalConfig, Job, plan, prepare, run_jobs
+from imrl_ctrl.evaluation import ConditionSetConfig, EvalConfig, Job, conditions, plan, prepare, run_jobs
 
 TIMING = ("act_ms_p50", "act_ms_p99", "wall_seconds")
 WAYS: tuple[tuple[str, str, int], ...] = (
@@ -74,6 +74,39 @@ def project(
             i = min(range(len(slots)), key=slots.__getitem__)
             slots[i] += c
         rows.append({"nodes": n, "cores": n * cores_per_node, "wall_s": round(max(slots), 1)})
+    return rows
+
+
+#: one imrl-train run (representation + BC) on one core of this machine [s] (README: 617 s)
+TRAIN_S = 617.0
+
+
+def project_comparison(
+    per_scoop_s: float,
+    overhead_s: float,
+    train_s: float,
+    policies: int,
+    nodes: list[int],
+    cores_per_node: int,
+    cfg: EvalConfig,
+) -> list[dict[str, Any]]:
+    """The paper's comparison on N nodes: ``policies`` learned policies, each trained (``train_s``
+    on one core) and then evaluated on ``cfg``'s matrix (its episodes start once its training ended);
+    trainings first, then episodes longest first, each on the core free soonest."""
+    per_policy = [c.scoops * per_scoop_s + overhead_s for c in conditions(cfg) for _ in range(c.episodes)]
+    rows = []
+    for n in nodes:
+        free = [0.0] * (n * cores_per_node)
+        ready = []
+        for _ in range(policies):
+            i = min(range(len(free)), key=free.__getitem__)
+            free[i] += train_s
+            ready.append(free[i])
+        jobs = sorted(((cost, p) for p in range(policies) for cost in per_policy), reverse=True)
+        for cost, p in jobs:
+            i = min(range(len(free)), key=free.__getitem__)
+            free[i] = max(free[i], ready[p]) + cost
+        rows.append({"nodes": n, "cores": n * cores_per_node, "wall_s": round(max(free), 1)})
     return rows
 
 
@@ -143,6 +176,20 @@ def main(argv: list[str] | None = None) -> int:
         "one_core_s": round(sum(t.condition.scoops * per_scoop[t.policy] for t in plan(default)), 1),
         "rows": rows,
     }
+    comparison_rows = project_comparison(
+        per_scoop.get("bundled", max(per_scoop.values())), overhead, TRAIN_S, 10, nodes, args.cores_per_node, default
+    )
+    comparison = {
+        "assumptions": (
+            "the paper's comparison: 10 learned policies (IMRL, four baselines and three ablations are 8: about ten), "
+            f"each one imrl-train run of {TRAIN_S:.0f} s on one core (README), then configs/eval/default.yaml's "
+            "episodes of that policy at the bundled policy's per-scoop cost; the data (imrl-food-images, "
+            "imrl-record: 21 min here, also tasks) made once beforehand and not counted; otherwise as above"
+        ),
+        "policies": 10,
+        "rows": comparison_rows,
+    }
+    projection["comparison"] = comparison
     doc = {
         "command": "imrl-bench-engine " + " ".join(argv if argv is not None else sys.argv[1:]),
         "episodes": n,
@@ -155,8 +202,11 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
-    for row in rows:
-        print(f"  {row['nodes']:>3} nodes ({row['cores']} cores): {row['wall_s'] / 60:.1f} min")
+    for row, crow in zip(rows, comparison_rows, strict=True):
+        print(
+            f"  {row['nodes']:>3} nodes ({row['cores']} cores): eval {row['wall_s'] / 60:.1f} min, "
+            f"the 10-policy comparison {crow['wall_s'] / 60:.1f} min"
+        )
     print(f"wrote {args.out}")
     return 0 if same else 1
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+import time
 from pathlib import Path
 
 import mujoco
@@ -38,10 +39,13 @@ def test_the_emulators_frames_are_its_scene_rendered_at_its_state() -> None:
             s.sendall(b"nose_cam\n")
             magic, _, _, _, n = HEADER.unpack(s.recv(HEADER.size, socket.MSG_WAITALL))
             assert magic == MAGIC_ERROR and b"unknown camera 'nose_cam'" in s.recv(n, socket.MSG_WAITALL)
-        robot_t = cams["wrist_cam"].robot_t
+        t1 = cams["wrist_cam"].robot_t
+        time.sleep(0.2)
+        cams["wrist_cam"].grab()
+        t2 = cams["wrist_cam"].robot_t
         for cam in cams.values():
             cam.close()
-    assert robot_t > 0.0
+    assert t2 > t1 >= 0.0, "each frame is stamped with the emulator's time when it was taken"
     rc = load_run()
     world = World(SceneSpec(load_bowl("white_circular"), load_food("none"), rc.fill_fraction, 0, rc.sim))
     world.robot.teleport(world.data, q)

@@ -161,7 +161,7 @@ def open_cameras(rtde: RtdeConfig) -> CameraPair | None:
     pair = CameraPair(wrist, env, max_age_s=rtde.max_frame_age_s)
     try:
         for cam in (wrist, env):
-            cam.grab()  # the first frame creates the emulator's renderer (a GL context: a few tenths of a second)
+            cam.grab()  # the first frame starts the emulator's renderer process (seconds): not in the loop
     except CameraError:
         pair.close()
         raise
@@ -221,39 +221,50 @@ def run_ur_scoops(
     loop0 = time.perf_counter()
     with reader:
         ex.start()
-        for i in range(cfg.scoops):
-            if ex.state is not State.RUNNING:
-                break
-            if judge is not None:
-                judge.begin()
-            ex.new_segment(seed=cfg.seed * 10_000 + i)
-            timeout = cfg.scoop_timeout_s
-            if max_wall_s is not None:
-                left = max_wall_s - (time.perf_counter() - loop0)
-                if left <= 0:
+        try:
+            for i in range(cfg.scoops):
+                if ex.state is not State.RUNNING:
                     break
-                timeout = min(timeout, left)
-            seg = ex.run_until(lambda t: bool(t is not None and t.done), timeout)
-            if judge is not None:  # scored after the hold, the spoon still, as in sim (a fault: incomplete)
-                completed = seg.reason == "done"
-                if seg.reason != "fault":
-                    completed = completed and ex.run_until(lambda _t: False, cfg.metrics.hold_s).reason != "fault"
-                phase = seg.last_target.phase if seg.last_target else ""
-                try:
-                    results.append(judge.end(i, completed=completed, policy_phase=phase))
-                except (OSError, RuntimeError) as err:  # the judge (the emulator) is gone: stop, keep the scores
-                    telemetry.event(ex.now(), "judge_lost", error=str(err))
+                if judge is not None and not _judged(telemetry, ex, judge.begin)[0]:
                     break
-                telemetry.event(ex.now(), "scoop", **results[-1].as_dict())
-            if seg.reason == "fault":
-                break
-            n += 1
-            if on_scoop is not None:
-                on_scoop(i, time.perf_counter() - loop0)
-        ex.stop()
+                ex.new_segment(seed=cfg.seed * 10_000 + i)
+                timeout = cfg.scoop_timeout_s
+                if max_wall_s is not None:
+                    left = max_wall_s - (time.perf_counter() - loop0)
+                    if left <= 0:
+                        break
+                    timeout = min(timeout, left)
+                seg = ex.run_until(lambda t: bool(t is not None and t.done), timeout)
+                if judge is not None:  # scored after the hold, the spoon still, as in sim (a fault: incomplete)
+                    completed = seg.reason == "done"
+                    if seg.reason != "fault":
+                        completed = completed and ex.run_until(lambda _t: False, cfg.metrics.hold_s).reason != "fault"
+                    phase = seg.last_target.phase if seg.last_target else ""
+                    ok, res = _judged(telemetry, ex, judge.end, i, completed=completed, policy_phase=phase)
+                    if not ok:
+                        break
+                    results.append(res)
+                    telemetry.event(ex.now(), "scoop", **results[-1].as_dict())
+                if seg.reason == "fault":
+                    break
+                n += 1
+                if on_scoop is not None:
+                    on_scoop(i, time.perf_counter() - loop0)
+        finally:
+            ex.stop()  # always: the robot stopped, the servo process finished
         state, fault = ex.state.value, ex.fault
     ages = list(cameras.ages_s) if cameras is not None else []
     return UrRun(n, state, fault, time.perf_counter() - wall0, connect_s, results, ages)
+
+
+def _judged(telemetry: Telemetry, ex: Any, call: Callable[..., Any], *args: Any, **kw: Any) -> tuple[bool, Any]:
+    """(True, ``call(*args, **kw)``) to the judge; (False, None) and an event when the judge, the
+    emulator, is gone: the run then stops and keeps the scores it has."""
+    try:
+        return True, call(*args, **kw)
+    except (OSError, RuntimeError) as err:
+        telemetry.event(ex.now(), "judge_lost", error=str(err))
+        return False, None
 
 
 def run_expert(

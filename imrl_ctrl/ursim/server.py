@@ -277,7 +277,7 @@ class Emulator:
         for raw in f:
             try:
                 reply = self.control(json.loads(raw))
-            except (ValueError, KeyError, TypeError) as err:
+            except (ValueError, KeyError, TypeError, RuntimeError) as err:  # a bad request, or one out of order
                 reply = {"ok": False, "error": str(err)}
             f.write((json.dumps(reply) + "\n").encode())
             f.flush()

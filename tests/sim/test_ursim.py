@@ -258,9 +258,9 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
         helper.start()
         assert parent.poll(60.0), "the executor never started its servo process"
         servo_pid = parent.recv()
-        time.sleep(2.5)  # mid-scoop: kill it while the arm moves (not in a pause between motions)
-        with u.control() as ctl:
-            for _ in range(40):
+        time.sleep(2.5)  # mid-scoop: kill it while the arm moves (not in a pause between motions,
+        with u.control() as ctl:  # nor before the first: a loaded machine starts the executor slowly)
+            for _ in range(300):
                 moving = max(abs(v) for v in ctl.call("state")["qd"])
                 if moving > 0.05:
                     break

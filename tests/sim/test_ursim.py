@@ -261,7 +261,8 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
         time.sleep(2.5)  # mid-scoop: kill it while the arm moves (not in a pause between motions,
         with u.control() as ctl:  # nor before the first: a loaded machine starts the executor slowly)
             for _ in range(300):
-                moving = max(abs(v) for v in ctl.call("state")["qd"])
+                before = ctl.call("state")
+                moving = max(abs(v) for v in before["qd"])
                 if moving > 0.05:
                     break
                 time.sleep(0.05)
@@ -272,7 +273,7 @@ def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
             st = ctl.call("state")
             rows = ctl.call("telemetry", since=t_kill)["rows"]
         helper.join(5.0)
-    assert moving > 0.01, "the arm was moving when the processes died"
+    assert moving > 0.01, f"the arm was moving when the processes died: {before}"
     assert st["runtime_state"] == 1 and "watchdog" in st["stop_reason"], st
     rest = next(r[0] for r in rows if max(abs(v) for v in r[2]) < 0.01) - t_kill
     assert rest < 1.0 / RtdeConfig().watchdog_hz + 0.5, f"at rest {rest:.3f} s after the kill"

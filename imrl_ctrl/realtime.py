@@ -20,6 +20,7 @@ robot from the servo side.
 
 from __future__ import annotations
 
+import gc
 import math
 import multiprocessing as mp
 import os
@@ -110,6 +111,7 @@ class RealtimeExecutor(Lifecycle):
         self._sent: Segment | None = None
         self._snap: Any = None
         self._servo_fault: str | None = None
+        self._gc_frozen = False
         self.warm_up_s = 0.0
 
     def now(self) -> float:
@@ -196,6 +198,12 @@ class RealtimeExecutor(Lifecycle):
         except Exception as err:  # the policy cannot act at all here: fault before the servo starts
             self._fault(f"policy raised {type(err).__name__} in its warm-up: {err}")
             return
+        # what exists now (models, imported libraries, a test session's history: a million objects
+        # and more) is frozen out of the collector's walks until the run ends: a full collection of
+        # it stalled this side for over a second, the policy watchdog's stop time
+        gc.collect()
+        gc.freeze()
+        self._gc_frozen = True
         self._beat()
         # spawn, not fork: a fork inherits locks that other threads (renderers, torch, tqdm) hold
         ctx = mp.get_context("spawn")
@@ -267,6 +275,9 @@ class RealtimeExecutor(Lifecycle):
             self.telemetry.event(self.clock.now(), "state", state=self.state.value)
 
     def _finish(self) -> None:
+        if self._gc_frozen:  # the run is over: what it left behind may be collected again
+            gc.unfreeze()
+            self._gc_frozen = False
         proc = self._proc
         if proc is None:
             self._close_channels()

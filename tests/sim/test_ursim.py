@@ -9,7 +9,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -219,9 +219,31 @@ def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
     assert prof["ticks"] > 1000 and prof["certify_ms"]["n"] > 10
 
 
+def _once_moving(u: Ursim, delay_s: float, act: Callable[[Any], None]) -> threading.Thread:
+    """A started thread that waits until the emulated arm moves (up to 30 s: a loaded machine
+    starts the executor slowly), then ``delay_s``, then calls ``act(control)``."""
+
+    def run() -> None:
+        with u.control() as ctl:
+            for _ in range(600):
+                if max(abs(v) for v in ctl.call("state")["qd"]) > 0.05:
+                    time.sleep(delay_s)
+                    act(ctl)
+                    return
+                time.sleep(0.05)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th
+
+
 def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record() -> None:
-    with Ursim(loopback_address(), "--protective-stop-at", "2.5") as u:
+    stopped: list[bool] = []
+    with Ursim(loopback_address()) as u:
+        th = _once_moving(u, 1.0, lambda ctl: stopped.append(bool(ctl.call("protective_stop")["ok"])))
         run, tel = run_expert(u.bind, 2)
+        th.join(5.0)
+    assert stopped, "the arm moved, and the emulator stopped it"
     assert run.executor_state == "FAULTED" and "protective stop" in (run.fault or ""), run.fault
     assert tel.ticks > 500, "what was recorded before the stop is kept"
     assert any(e["kind"] == "fault" for e in tel.events)
@@ -232,16 +254,14 @@ def test_a_lost_connection_faults_the_executor_at_once() -> None:
     dropped: list[float] = []
     with Ursim(loopback_address()) as u:
 
-        def drop() -> None:
-            time.sleep(3.0)
-            with u.control() as ctl:
-                dropped.append(holder[0].clock.now())
-                ctl.call("drop_connection")
+        def drop(ctl: Any) -> None:
+            dropped.append(holder[0].clock.now())
+            ctl.call("drop_connection")
 
-        th = threading.Thread(target=drop, daemon=True)
-        th.start()
+        th = _once_moving(u, 0.5, drop)
         run, tel = run_expert(u.bind, 3, holder.append)
-        th.join()
+        th.join(5.0)
+    assert dropped, "the arm moved, and the link was dropped"
     assert run.executor_state == "FAULTED" and "lost the connection" in (run.fault or ""), run.fault
     t_fault = next(e["t"] for e in tel.events if e["kind"] == "fault")
     # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde

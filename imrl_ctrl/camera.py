@@ -45,26 +45,49 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
+class FrameHistory:
+    """The last ``k`` wrist frames with their times (oldest first; the first is repeated until k
+    were seen) and the newest environment frame, as a policy's ``Frames``: what both the
+    simulator's observer and a robot's cameras hand on."""
+
+    def __init__(self, k: int) -> None:
+        if k < 1:
+            raise ValueError(f"frame history k must be >= 1, got {k}")
+        self.k = k
+        self._wrist: list[UInt8Array] = []
+        self._t: list[float] = []
+
+    def clear(self) -> None:
+        self._wrist.clear()
+        self._t.clear()
+
+    def push(self, wrist: UInt8Array, env: UInt8Array, t: float) -> Frames:
+        self._wrist = [*self._wrist, wrist][-self.k :]
+        self._t = [*self._t, t][-self.k :]
+        pad = self.k - len(self._wrist)
+        return Frames(
+            wrist=frozen_array(np.stack([self._wrist[0]] * pad + self._wrist), dtype=np.uint8),
+            env=frozen_array(env, dtype=np.uint8),
+            t=frozen_array([self._t[0]] * pad + self._t),
+        )
+
+
 class CameraPair:
     """The wrist (eye-in-hand) and the environment camera of one robot, as a policy sees them:
     the last ``k`` wrist frames and the newest environment frame. A frame older than
     ``max_age_s`` is an error, not an observation: a frozen camera must not steer the arm."""
 
     def __init__(self, wrist: Camera, env: Camera, *, k: int = 1, max_age_s: float = 0.3) -> None:
-        if k < 1:
-            raise ValueError(f"frame history k must be >= 1, got {k}")
         if max_age_s <= 0:
             raise ValueError(f"max_age_s must be > 0, got {max_age_s}")
-        self.wrist, self.env, self.k, self.max_age_s = wrist, env, k, max_age_s
-        self._wrist_hist: list[UInt8Array] = []
-        self._t_hist: list[float] = []
+        self.wrist, self.env, self.max_age_s = wrist, env, max_age_s
+        self.history = FrameHistory(k)
         #: per grab: (wrist age, env age) [s] when it was taken
         self.ages_s: list[tuple[float, float]] = []
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="env-camera")
 
     def reset(self) -> None:
-        self._wrist_hist.clear()
-        self._t_hist.clear()
+        self.history.clear()
 
     def frames(self, t: float) -> Frames:
         """Grab both cameras now; ``t`` [s] is the observation's time, stamped on the wrist frame."""
@@ -76,14 +99,7 @@ class CameraPair:
             if age > self.max_age_s:
                 raise CameraError(f"the {cam.name} camera's newest frame is {age:.3f} s old (limit {self.max_age_s} s)")
         self.ages_s.append(ages)
-        self._wrist_hist = [*self._wrist_hist, wrist.rgb][-self.k :]
-        self._t_hist = [*self._t_hist, t][-self.k :]
-        pad = self.k - len(self._wrist_hist)
-        return Frames(
-            wrist=frozen_array(np.stack([self._wrist_hist[0]] * pad + self._wrist_hist), dtype=np.uint8),
-            env=frozen_array(env.rgb, dtype=np.uint8),
-            t=frozen_array([self._t_hist[0]] * pad + self._t_hist),
-        )
+        return self.history.push(wrist.rgb, env.rgb, t)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)

@@ -39,6 +39,7 @@ from imrl_ctrl.telemetry import SCALARS, VECTORS
 from imrl_ctrl.types import Setpoint
 from safety.limits import JointLimits
 from safety.segment import ROW_WIDTH, Segment, SegmentFollower
+from safety.watchdog import tracking_fault
 
 FloatArray = NDArray[np.float64]
 
@@ -234,13 +235,9 @@ class _Servo:
                 elif st.protective_stop:
                     self.counters["protective_stops"] += 1
                     self._stop("protective stop")
-                elif not self.stopped and not float(np.abs(st.q - prev_q).max()) <= spec.tracking_fault_rad:
+                elif not self.stopped and (off := tracking_fault(st.q, prev_q, spec.tracking_fault_rad)):
                     self.counters["tracking_faults"] += 1
-                    j = int(np.argmax(np.abs(st.q - prev_q)))
-                    self._stop(
-                        f"tracking error: joint {j} is {abs(st.q[j] - prev_q[j]):.3f} rad from its setpoint (fault "
-                        f"above {spec.tracking_fault_rad} rad): the robot is off the certified path"
-                    )
+                    self._stop(off)
             prev_q = smp.q
             b1 = time.perf_counter()
             physics = getattr(self.clock, "last_physics_s", 0.0)

@@ -83,15 +83,10 @@ class Watchdog:
 
     def tracking(self, q_measured: NDArray[np.float64], q_commanded: NDArray[np.float64]) -> str | None:
         """The fault reason when a measured joint is over ``tracking_fault_rad`` from its setpoint."""
-        err = np.abs(np.asarray(q_measured) - np.asarray(q_commanded))
-        j = int(np.argmax(err))
-        if not err[j] <= self.tracking_fault_rad:  # a NaN is off too
+        reason = tracking_fault(q_measured, q_commanded, self.tracking_fault_rad)
+        if reason is not None:
             self.counters["tracking_faults"] += 1
-            return (
-                f"tracking error: joint {j} is {err[j]:.3f} rad from its setpoint (fault above "
-                f"{self.tracking_fault_rad} rad): the robot is off the certified path"
-            )
-        return None
+        return reason
 
     def deadlines(self, consecutive_late: int) -> str | None:
         """The fault reason once ``late_tick_fault_count`` ticks in a row were late, else None."""
@@ -99,3 +94,16 @@ class Watchdog:
             self.counters["late_tick_faults"] += 1
             return f"{consecutive_late} late servo ticks in a row (a deadline missed by over half a period)"
         return None
+
+
+def tracking_fault(q_measured: NDArray[np.float64], q_commanded: NDArray[np.float64], bound_rad: float) -> str | None:
+    """Why the robot is off its setpoints (a measured joint over ``bound_rad`` from it, or NaN), or
+    None: the tracking check of both executors (``Watchdog.tracking``, the servo process's loop)."""
+    err = np.abs(np.subtract(q_measured, q_commanded))  # every servo tick: one reduction when on track
+    if err.max() <= bound_rad:  # a NaN compares False: off
+        return None
+    j = int(np.argmax(err))
+    return (
+        f"tracking error: joint {j} is {err[j]:.3f} rad from its setpoint (fault above {bound_rad} rad): "
+        "the robot is off the certified path"
+    )

@@ -20,10 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl.backends.base import BackendError
+from imrl_ctrl.camera import FrameHistory
 from imrl_ctrl.sim.cameras import CAMERAS, Cameras
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.sim.scene import SceneSpec, World
-from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Frames, Observation, RobotState, Setpoint, frozen_array
+from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Observation, RobotState, Setpoint, frozen_array
 
 
 class MujocoBackend:
@@ -112,13 +113,11 @@ class SimObserver:
         self._data = mujoco.MjData(world.model)
         self._local = threading.local()
         self._q_hist: list[NDArray[np.float64]] = []
-        self._wrist_hist: list[NDArray[np.uint8]] = []
-        self._t_hist: list[float] = []
+        self._frames = FrameHistory(k)
 
     def reset(self) -> None:
         self._q_hist.clear()
-        self._wrist_hist.clear()
-        self._t_hist.clear()
+        self._frames.clear()
 
     def capture(self) -> Snapshot:
         d = self.world.data
@@ -162,14 +161,7 @@ class SimObserver:
                 imgs, masks = self.render_with_masks(snap)
             else:
                 imgs = self.render(snap)
-            self._wrist_hist = ([*self._wrist_hist, imgs["wrist_cam"]])[-self.k :]
-            self._t_hist = ([*self._t_hist, snap.t])[-self.k :]
-            pad = self.k - len(self._wrist_hist)
-            frames = Frames(
-                wrist=frozen_array(np.stack([self._wrist_hist[0]] * pad + self._wrist_hist), dtype=np.uint8),
-                env=frozen_array(imgs["env_cam"], dtype=np.uint8),
-                t=frozen_array([self._t_hist[0]] * pad + self._t_hist),
-            )
+            frames = self._frames.push(imgs["wrist_cam"], imgs["env_cam"], snap.t)
         pos = snap.qpos[w.particle_qpos_index].reshape(-1, 3)[snap.active]
         priv = SimPrivileged(
             t=snap.t,

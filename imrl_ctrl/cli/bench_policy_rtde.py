@@ -47,8 +47,8 @@ def _sim(seed: int, scoops: int, realtime: bool, food: str) -> dict[str, Any]:
 def _rtde(seed: int, scoops: int, food: str) -> dict[str, Any]:
     from imrl_ctrl.policy_factory import make_policy
     from imrl_ctrl.telemetry import Telemetry
-    from imrl_ctrl.ur_session import open_cameras, run_ur_scoops
-    from imrl_ctrl.ursim.client import Ursim, UrsimJudge, loopback_address
+    from imrl_ctrl.ur_session import run_sensors, run_ur_scoops
+    from imrl_ctrl.ursim.client import Ursim, loopback_address
 
     cfg = load_run("default", {"seed": seed, "scoops": scoops, "realtime": True, "backend": "ur", "food": food})
     host = loopback_address()
@@ -56,19 +56,11 @@ def _rtde(seed: int, scoops: int, food: str) -> dict[str, Any]:
     policy, _ = make_policy(cfg.policy, cfg.executor.policy_hz, seed)
     t0 = time.perf_counter()
     with Ursim(host, "--bowl", cfg.bowl, "--food", cfg.food, "--seed", str(seed)) as u:
-        cameras = open_cameras(rtde)
-        assert cameras is not None  # rtde.camera is ursim
-        try:
-            judge = UrsimJudge(host)
-            try:
-                run = run_ur_scoops(
-                    cfg, rtde, load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot), policy, Telemetry(),
-                    cameras=cameras, judge=judge,
-                )  # fmt: skip
-            finally:
-                judge.close()
-        finally:
-            cameras.close()
+        with run_sensors(rtde, frames=True, score=True) as (cameras, judge):
+            run = run_ur_scoops(
+                cfg, rtde, load_bowl(cfg.bowl), load_food(cfg.food), load_robot(cfg.robot), policy, Telemetry(),
+                cameras=cameras, judge=judge,
+            )  # fmt: skip
         with u.control() as ctl:
             st = ctl.call("state")
     ages = np.asarray(run.frame_ages_s) * 1e3 if run.frame_ages_s else np.zeros((0, 2))

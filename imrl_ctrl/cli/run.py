@@ -275,8 +275,7 @@ def _run_ur(
     out = output_folder("imrl-run", args.out, "run")
     if out is None:
         return 2
-    from imrl_ctrl.ur_session import UrRun, open_cameras, run_ur_scoops
-    from imrl_ctrl.ursim.client import UrsimJudge
+    from imrl_ctrl.ur_session import UrRun, run_sensors, run_ur_scoops
 
     cfg = cfg.model_copy(update={"realtime": True})
     frames = f", frames from {rtde.camera}" if policy.needs_frames else ""
@@ -285,20 +284,15 @@ def _run_ur(
         f"{frames}{', scored by the emulator' if args.score else ''}"
     )
     telemetry = Telemetry()
-    cameras = judge = None
     try:
-        cameras = open_cameras(rtde) if policy.needs_frames else None
-        judge = UrsimJudge(rtde.host) if args.score else None
-        run: UrRun = run_ur_scoops(
-            cfg, rtde, bowl, food, robot, policy, telemetry, move_home=args.move_home, cameras=cameras, judge=judge
-        )
+        with run_sensors(rtde, frames=policy.needs_frames, score=args.score) as (cameras, judge):
+            run: UrRun = run_ur_scoops(
+                cfg, rtde, bowl, food, robot, policy, telemetry, move_home=args.move_home, cameras=cameras, judge=judge
+            )
     except (BackendError, CameraError, OSError, RuntimeError) as err:
         print(f"imrl-run: error: {err}", file=sys.stderr)
         return 1
     finally:
-        for c in (cameras, judge):
-            if c is not None:
-                c.close()
         telemetry.save(out)
     metrics = summarize(run.results) if run.results else None
     if run.results:

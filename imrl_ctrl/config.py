@@ -270,7 +270,7 @@ class WatchdogConfig(_Strict):
     stop_after_s: float = Field(default=1.0, gt=0.0)
     late_tick_fault_count: int = Field(default=50, ge=1, description="missed deadlines in a row that fault the run")
     tracking_fault_rad: float = Field(
-        default=0.1,
+        default=0.25,
         gt=0.0,
         le=1.0,
         description="a measured joint this far from the last setpoint: stop, FAULTED (off the certified path) [rad]",

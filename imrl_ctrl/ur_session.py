@@ -12,7 +12,8 @@ can see the food.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,9 +79,7 @@ class StateObserver:
         del self._hist[: -self.k]
         hist = np.array([self._hist[0]] * (self.k - len(self._hist)) + self._hist)
         frames = None if self.cameras is None else self.cameras.frames(snap.t)
-        return Observation(
-            t=snap.t, q=snap.q, dq=snap.dq, q_history=hist, frames=frames, privileged=self.privileged
-        )
+        return Observation(t=snap.t, q=snap.q, dq=snap.dq, q_history=hist, frames=frames, privileged=self.privileged)
 
 
 class RtdeStateReader:
@@ -168,6 +167,24 @@ def open_cameras(rtde: RtdeConfig) -> CameraPair | None:
     return pair
 
 
+@contextmanager
+def run_sensors(rtde: RtdeConfig, *, frames: bool, score: bool) -> Iterator[tuple[CameraPair | None, Any]]:
+    """A run's cameras (``frames``: those ``rtde.camera`` names) and the emulator's judge
+    (``score``: ``UrsimJudge`` at ``rtde.host``), or None each; closed when the run is over.
+    Raises CameraError, or RuntimeError / OSError for a judge it cannot reach."""
+    with ExitStack() as stack:
+        cameras = open_cameras(rtde) if frames else None
+        if cameras is not None:
+            stack.callback(cameras.close)
+        judge = None
+        if score:
+            from imrl_ctrl.ursim.client import UrsimJudge
+
+            judge = UrsimJudge(rtde.host)
+            stack.callback(judge.close)
+        yield cameras, judge
+
+
 def run_ur_scoops(
     cfg: RunConfig,
     rtde: RtdeConfig,
@@ -218,9 +235,9 @@ def run_ur_scoops(
         on_executor(ex)
     n = 0
     results: list[ScoopResult] = []
-    loop0 = time.perf_counter()
     with reader:
         ex.start()
+        loop0 = time.perf_counter()  # max_wall_s counts the scoops, not the start (a gc pass, the servo's spawn)
         try:
             for i in range(cfg.scoops):
                 if ex.state is not State.RUNNING:

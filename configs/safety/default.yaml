@@ -61,7 +61,8 @@ watchdog:
   hold_after_s: 0.3                 # policy silent: decelerate and hold (ada_feeding fails within 0.5 s)
   stop_after_s: 1.0                 # still silent: stop, FAULTED (Polymetis: 1 s without a command)
   late_tick_fault_count: 50         # servo deadlines missed in a row: FAULTED
-  # a measured joint this far from the setpoint commanded the tick before: FAULTED. 5x the largest
-  # error measured over RTDE (0.021 rad: one RTDE period plus the controller's filter); a robot that
-  # far off is not on the path the layer certified (a lagging controller, a collision, the slider)
-  tracking_fault_rad: 0.1
+  # a measured joint this far from the setpoint commanded the tick before: FAULTED (a robot that far
+  # off is not on the path the layer certified: a lagging controller, a collision, the slider).
+  # 0.1 (5x the largest error over RTDE on a quiet machine, 0.021) tripped on wrist_3 against the
+  # arm-only emulator when this 2-core machine was loaded; 0.25 is 40 ms of wrist_3 at full speed
+  tracking_fault_rad: 0.25

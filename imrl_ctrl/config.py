@@ -187,7 +187,8 @@ class ExecutorConfig(_Strict):
     servo_hz: float = Field(default=500.0, gt=0, le=2000, description="UR e-Series servo rate")
     policy_hz: float = Field(default=10.0, gt=0, le=100)
     # realtime runs (imrl_ctrl/realtime.py): a new segment takes over this long after its target was
-    # made, so planning and certification (p99 <= 30 ms) finish before it is due; a later one is refused
+    # made, so planning and certification (p99 <= 30 ms) finish before it is due; a later one is refused.
+    # The lead grows to 1.5x the slowest recent plan when planning is slower (a loaded machine), up to 0.25 s
     switch_lead_s: float = Field(default=0.04, gt=0.0, le=0.5)
     servo_cpu: int | None = Field(default=-1, description="CPU for the servo process (-1: the last; null: any)")
     servo_fifo_priority: int = Field(default=50, ge=0, le=99, description="SCHED_FIFO priority asked for (0: none)")

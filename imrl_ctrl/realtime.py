@@ -51,6 +51,15 @@ MAX_SEGMENT_ROWS = 4096
 SEEN_TIMEOUT_S = 0.02
 #: how long start() waits for the servo process to report ready [s]
 STARTUP_TIMEOUT_S = 20.0
+#: a segment takes over at least this many times the slowest of the last LEAD_WINDOW plans after
+#: its planning began (and at least ``switch_lead_s``), but never later than MAX_SWITCH_LEAD_S [s]:
+#: with a fixed 40 ms lead, planning on a loaded machine (60-100 ms) delivered every segment after
+#: its switch time, the servo refused them all, and the arm held still for whole scoops
+LEAD_PLAN_FACTOR = 1.5
+LEAD_WINDOW = 10
+MAX_SWITCH_LEAD_S = 0.25
+#: this many segments in a row refused by the servo (or never taken) fault the run
+REFUSED_FAULT_COUNT = 20
 
 
 class WorldUnavailableError(RuntimeError):
@@ -113,6 +122,8 @@ class RealtimeExecutor(Lifecycle):
         self._servo_fault: str | None = None
         self._gc_frozen = False
         self.warm_up_s = 0.0
+        self.refused_in_row = 0
+        self.switch_lead_max_s = 0.0  # the longest switch lead used (adapted to planning times)
 
     def now(self) -> float:
         return self.clock.now()
@@ -319,20 +330,37 @@ class RealtimeExecutor(Lifecycle):
         while True:
             msg = self.ch.state.read(new_only=False)
             if msg is not None and int(msg[0][3]) == sent.id:
-                self.pipeline.committed_to(sent, bool(msg[0][4]))
+                taken = bool(msg[0][4])
                 break
             if time.perf_counter() > deadline:  # never seen: the servo is stalled (its watchdogs will say)
-                self.pipeline.committed_to(sent, False)
+                taken = False
                 break
             time.sleep(0.0002)
+        self.pipeline.committed_to(sent, taken)
+        self.refused_in_row = 0 if taken else self.refused_in_row + 1
         self._sent = None
+        if self.refused_in_row >= REFUSED_FAULT_COUNT:
+            slowest = max(self.plan_s[-REFUSED_FAULT_COUNT:], default=0.0)
+            raise StepError(
+                f"the servo refused {self.refused_in_row} segments in a row (the arm held still): each came "
+                f"after its switch time; planning took up to {slowest * 1e3:.0f} ms against a lead of "
+                f"{self._lead() * 1e3:.0f} ms (at most {MAX_SWITCH_LEAD_S * 1e3:.0f} ms): the machine is too loaded"
+            )
+
+    def _lead(self) -> float:
+        """How long after planning starts its segment takes over [s]: the configured lead, or more when
+        the last plans were slow (so that a segment arrives before it is due)."""
+        need = LEAD_PLAN_FACTOR * max(self.plan_s[-LEAD_WINDOW:], default=0.0)
+        return min(max(self.cfg.switch_lead_s, need), MAX_SWITCH_LEAD_S)
 
     def _switch_time(self, now: float) -> float:
-        """The first servo tick at least ``switch_lead_s`` from now, on the servo's tick grid."""
+        """The first servo tick at least the lead (``_lead``) from now, on the servo's tick grid."""
         msg = self.ch.state.read(new_only=False)
         t_tick = float(msg[0][0]) if msg is not None else now
         dt = self.servo_period_s
-        return t_tick + math.ceil((now + self.cfg.switch_lead_s - t_tick) / dt - 1e-9) * dt
+        lead = self._lead()
+        self.switch_lead_max_s = max(self.switch_lead_max_s, lead)
+        return t_tick + math.ceil((now + lead - t_tick) / dt - 1e-9) * dt
 
     def _policy_step(self, now: float) -> None:
         if self.world is None:  # a robot: observe its measured state, as the servo last read it

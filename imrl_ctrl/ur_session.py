@@ -285,13 +285,19 @@ def _judged(telemetry: Telemetry, ex: Any, call: Callable[..., Any], *args: Any,
 
 
 def run_expert(
-    host: str, scoops: int, on_executor: Callable[[Any], None] | None = None, move_home: bool = False
+    host: str,
+    scoops: int,
+    on_executor: Callable[[Any], None] | None = None,
+    move_home: bool = False,
+    safety: str = "default",
 ) -> tuple[UrRun, Telemetry]:
-    """The scripted expert's scoops on the robot at ``host`` with the default configs (benchmarks and tests)."""
+    """The scripted expert's scoops on the robot at ``host`` with the default configs (benchmarks and
+    tests); ``safety``: the safety config's name or path."""
     from imrl_ctrl.config import load_bowl, load_robot, load_run
     from imrl_ctrl.policy_factory import make_policy
 
-    cfg = load_run("default", {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert"})
+    overrides = {"realtime": True, "scoops": scoops, "food": "none", "policy": "expert", "safety": safety}
+    cfg = load_run("default", overrides)
     policy, _ = make_policy("expert", cfg.executor.policy_hz, 0)
     tel = Telemetry()
     run = run_ur_scoops(
@@ -316,6 +322,8 @@ def report_servo_pid(conn: Any) -> Callable[[Any], None]:
     return report
 
 
-def run_expert_reporting_servo(host: str, conn: Any) -> None:  # pragma: no cover - a process that gets killed
+def run_expert_reporting_servo(
+    host: str, conn: Any, safety: str = "default"
+) -> None:  # pragma: no cover - a process that gets killed
     """A process's target: the expert's scoops on ``host``, the servo's pid sent over ``conn``."""
-    run_expert(host, 5, report_servo_pid(conn), move_home=True)
+    run_expert(host, 5, report_servo_pid(conn), move_home=True, safety=safety)

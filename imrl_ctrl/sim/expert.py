@@ -26,6 +26,7 @@ differ like a teleoperator's do.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,6 +109,7 @@ class ScriptedExpert:
         self._plan: list[Waypoint] = []
         self._t0 = 0.0
         self._q_prev: NDArray[np.float64] | None = None
+        self._t_prev = 0.0  # the plan time [s] that _q_prev reaches
         self._extra_t = np.zeros(1)
         self._extra = np.zeros(1)
         self.heading_used_deg = heading_offset_deg
@@ -330,15 +332,25 @@ class ScriptedExpert:
             self._plan = self._plan_scoop(obs, priv)
             self._t0 = obs.t
             self._q_prev = obs.q.copy()
+            self._t_prev = 0.0
         t_rel = obs.t - self._t0 + self.period_s  # aim where the plan is one policy period ahead
-        p, pitch, yaw, phase = self._interpolate(t_rel)
-        u = heading(yaw)
-        T = tip_pose(p, u, pitch + float(np.interp(t_rel, self._extra_t, self._extra)))
         q_near = self._q_prev if self._q_prev is not None else obs.q
-        try:
-            q = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)
-        except IKError:
-            q = q_near  # out of reach: hold the last target (the executor still validates it)
+        # Solved along the plan, one policy period at a time from the last target: each IK keeps to
+        # the branch of the one before (MAX_IK_STEP_RAD). In simulated time an act comes every
+        # period and this is one solve; in real time a slow act (this plan took 0.6 s on a loaded
+        # machine) skips ahead, and one solve across the gap was refused as a branch flip, after
+        # which every target stayed at the first and the arm never moved.
+        steps = max(1, math.ceil((t_rel - self._t_prev) / self.period_s - 1e-9))
+        for k in range(1, steps + 1):
+            t_k = t_rel if k == steps else self._t_prev + (t_rel - self._t_prev) * k / steps
+            p, pitch, yaw, phase = self._interpolate(t_k)
+            T = tip_pose(p, heading(yaw), pitch + float(np.interp(t_k, self._extra_t, self._extra)))
+            try:
+                q_near = ik_closest(T, T_TOOL0_TIP, q_near, max_step_rad=MAX_IK_STEP_RAD)
+            except IKError:
+                break  # out of reach: hold the last target (the executor still validates it)
+            self._t_prev = t_k
+        q = q_near
         self._q_prev = q
         done = t_rel - self.period_s >= self.plan_duration_s
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="hold" if done else phase, done=done)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.backends.rtde import RtdeBackend
@@ -219,62 +220,88 @@ def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
     assert prof["ticks"] > 1000 and prof["certify_ms"]["n"] > 10
 
 
-def _once_moving(u: Ursim, delay_s: float, act: Callable[[Any], None]) -> threading.Thread:
+def _once_moving(u: Ursim, delay_s: float, act: Callable[[Any], None], seen: list[str]) -> threading.Thread:
     """A started thread that waits until the emulated arm moves (up to 30 s: a loaded machine
-    starts the executor slowly), then ``delay_s``, then calls ``act(control)``."""
+    starts the executor slowly), then ``delay_s``, then calls ``act(control)``. It gives up when
+    the emulator is gone first, the error appended to ``seen`` (the test then says why)."""
 
     def run() -> None:
-        with u.control() as ctl:
-            for _ in range(600):
-                if max(abs(v) for v in ctl.call("state")["qd"]) > 0.05:
-                    time.sleep(delay_s)
-                    act(ctl)
-                    return
-                time.sleep(0.05)
+        try:
+            with u.control() as ctl:
+                for _ in range(600):
+                    if max(abs(v) for v in ctl.call("state")["qd"]) > 0.05:
+                        time.sleep(delay_s)
+                        act(ctl)
+                        return
+                    time.sleep(0.05)
+        except (OSError, ValueError) as err:
+            seen.append(f"{type(err).__name__}: {err}")
 
     th = threading.Thread(target=run, daemon=True)
     th.start()
     return th
 
 
-def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record() -> None:
+def _ended(run: Any) -> str:
+    return f"the run ended {run.executor_state} ({run.fault}) after {run.scoops} scoops"
+
+
+@pytest.fixture
+def patient(tmp_path: Path) -> str:
+    """The default safety config with the policy-silence stop at 3 s instead of 1 s, for the tests
+    of the other fault paths. The scripted expert plans a scoop in its first act(): 0.17 s on a
+    quiet machine, but 0.85-1.3 s measured beside the emulator with two CPU hogs on these 2 cores,
+    so a loaded CI machine could fault the run on silence before the arm moved, and the fault
+    under test was never injected. The silence watchdog has its own tests (tests/safety)."""
+    from imrl_ctrl.config import resolve_path
+
+    data = yaml.safe_load(resolve_path("safety", "default").read_text())
+    data["watchdog"]["stop_after_s"] = 3.0
+    path = tmp_path / "patient.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record(patient: str) -> None:
     stopped: list[bool] = []
+    seen: list[str] = []
     with Ursim(loopback_address()) as u:
-        th = _once_moving(u, 1.0, lambda ctl: stopped.append(bool(ctl.call("protective_stop")["ok"])))
-        run, tel = run_expert(u.bind, 2)
+        th = _once_moving(u, 1.0, lambda ctl: stopped.append(bool(ctl.call("protective_stop")["ok"])), seen)
+        run, tel = run_expert(u.bind, 2, safety=patient)
         th.join(5.0)
-    assert stopped, "the arm moved, and the emulator stopped it"
+    assert stopped, f"no stop injected ({seen}): {_ended(run)}"
     assert run.executor_state == "FAULTED" and "protective stop" in (run.fault or ""), run.fault
     assert tel.ticks > 500, "what was recorded before the stop is kept"
     assert any(e["kind"] == "fault" for e in tel.events)
 
 
-def test_a_lost_connection_faults_the_executor_at_once() -> None:
+def test_a_lost_connection_faults_the_executor_at_once(patient: str) -> None:
     holder: list[Any] = []
     dropped: list[float] = []
+    seen: list[str] = []
     with Ursim(loopback_address()) as u:
 
         def drop(ctl: Any) -> None:
             dropped.append(holder[0].clock.now())
             ctl.call("drop_connection")
 
-        th = _once_moving(u, 0.5, drop)
-        run, tel = run_expert(u.bind, 3, holder.append)
+        th = _once_moving(u, 0.5, drop, seen)
+        run, tel = run_expert(u.bind, 3, holder.append, safety=patient)
         th.join(5.0)
-    assert dropped, "the arm moved, and the link was dropped"
+    assert dropped, f"link not dropped ({seen}): {_ended(run)}"
     assert run.executor_state == "FAULTED" and "lost the connection" in (run.fault or ""), run.fault
     t_fault = next(e["t"] for e in tel.events if e["kind"] == "fault")
     # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde
     assert 0.0 <= t_fault - dropped[0] < 0.5, t_fault - dropped[0]
 
 
-def test_a_killed_executor_leaves_the_robot_at_rest() -> None:
+def test_a_killed_executor_leaves_the_robot_at_rest(patient: str) -> None:
     """Both our processes killed mid-scoop (nothing of ours can stop the arm): the robot-side
     watchdog ends the script and the robot brakes to rest by itself."""
     ctx = mp.get_context("spawn")
     with Ursim(loopback_address()) as u:
         parent, child = ctx.Pipe()
-        helper = ctx.Process(target=run_expert_reporting_servo, args=(u.bind, child))
+        helper = ctx.Process(target=run_expert_reporting_servo, args=(u.bind, child, patient))
         helper.start()
         assert parent.poll(60.0), "the executor never started its servo process"
         servo_pid = parent.recv()

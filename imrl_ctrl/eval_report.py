@@ -1,9 +1,11 @@
 """The reports of ``imrl-eval``: the aggregates per condition x policy and per group, the Markdown
 tables (eval.md), the bar chart (eval.png) and eval.json.
 
-SUR, SFR and collision rate are shown in % of the scoops; AFS in % of the bowl's volume: the mean
-per scoop for seen and unseen conditions, the total over the run's N scoops for AFS runs. A scoop
-that an episode never ran (the executor stopped early) counts as a failure.
+SUR, SFR and collision rate are shown in % of the scoops, each with its Wilson 95 % interval; AFS in
+% of the bowl's volume: the mean per scoop for seen and unseen conditions, the total over the run's N
+scoops for AFS runs. A scoop that an episode never ran (the executor stopped early) counts as a
+failure. Policies share seeds, so the first policy is compared with each other one scoop for scoop
+(McNemar's exact test on the scoops only one of them scooped, ``imrl_ctrl/stats.py``).
 """
 
 from __future__ import annotations
@@ -19,14 +21,18 @@ from typing import Any
 
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
+from imrl_ctrl.stats import PairedComparison, paired, wilson_interval
 
 GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
 NOTES = (
     "SUR: successful scoops / scoops. SFR: scoops that spilled, scooped too little or never ran / scoops. "
     "AFS: % of the bowl's volume scooped, the mean per scoop for seen and unseen conditions (one scoop "
     "from a fresh bowl per episode), the total over the N sequential scoops (no refill) for AFS runs "
-    "(the paper's AFS). Group rows: means over the group's conditions."
+    "(the paper's AFS). Group rows: means over the group's conditions. [lo, hi]: Wilson 95 % interval "
+    "(a group's: of its scoops pooled)."
 )
+
+Interval = tuple[float, float]
 
 
 # --- aggregates -------------------------------------------------------------------------------------
@@ -55,6 +61,12 @@ class CellStats:
     interventions: int  # safety-layer interventions, summed over the episodes
     act_ms_p50: float | None  # median over episodes of each episode's policy act() p50 [ms]
     wall_seconds: float
+    successes: int = 0  # scoops that succeeded
+    failures: int = 0  # scoops counted in SFR (unrun ones included)
+    collisions: int = 0
+    sur_ci: Interval | None = None  # Wilson 95 % intervals over the planned scoops
+    sfr_ci: Interval | None = None
+    collision_ci: Interval | None = None
 
     @property
     def afs(self) -> float | None:
@@ -75,6 +87,13 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
         return count / planned if planned else None
 
     missing = planned - len(scoops)
+    successes = sum(s.success for s in scoops)
+    failures = sum(s.spill or not s.enough or not s.completed for s in scoops) + missing
+    collisions = sum(s.collision for s in scoops)
+
+    def ci(count: int) -> Interval | None:
+        return wilson_interval(count, planned) if planned else None
+
     run_total = sum(s.scooped_fraction for s in scoops)  # summed over the runs' scoops
     acts = [r.act_ms_p50 for r in records if r.act_ms_p50 is not None]
     return CellStats(
@@ -86,15 +105,21 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
         scoops_per_episode=c.scoops,
         scoops=len(scoops),
         planned_scoops=planned,
-        sur=rate(sum(s.success for s in scoops)),
-        sfr=rate(sum(s.spill or not s.enough or not s.completed for s in scoops) + missing),
-        collision_rate=rate(sum(s.collision for s in scoops)),
+        sur=rate(successes),
+        sfr=rate(failures),
+        collision_rate=rate(collisions),
         afs_per_scoop=rate(sum(s.scooped_fraction for s in scoops)),
         afs_total=run_total / n if n and c.group == "afs" else None,
         faults=sum(r.fault is not None for r in records),
         interventions=sum(sum(r.interventions.values()) for r in records),
         act_ms_p50=statistics.median(acts) if acts else None,
         wall_seconds=sum(r.wall_seconds for r in records),
+        successes=successes,
+        failures=failures,
+        collisions=collisions,
+        sur_ci=ci(successes),
+        sfr_ci=ci(failures),
+        collision_ci=ci(collisions),
     )
 
 
@@ -126,6 +151,8 @@ class GroupStats:
     afs: float | None
     faults: int
     interventions: int
+    sur_ci: Interval | None = None  # Wilson 95 % intervals over the group's scoops pooled
+    sfr_ci: Interval | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -155,8 +182,39 @@ def group_stats(cells: list[CellStats]) -> list[GroupStats]:
                 afs=mean([c.afs for c in done]),
                 faults=sum(c.faults for c in mine),
                 interventions=sum(c.interventions for c in mine),
+                sur_ci=_pooled(done, "successes"),
+                sfr_ci=_pooled(done, "failures"),
             )
         )
+    return out
+
+
+def _pooled(cells: list[CellStats], count: str) -> Interval | None:
+    n = sum(c.planned_scoops for c in cells)
+    return wilson_interval(sum(getattr(c, count) for c in cells), n) if n else None
+
+
+def paired_comparisons(
+    conds: list[Condition], policies: Sequence[str], records: Iterable[EpisodeRecord]
+) -> list[tuple[Group, PairedComparison]]:
+    """Per group, the first policy against each other one, scoop for scoop: episode i of a condition
+    has the same seed for every policy, so its scoop j is the same scene (an unrun scoop fails)."""
+    planned = {(c.group, c.bowl, c.food, c.scoops): c.episodes for c in conds}
+    outcomes: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
+    for r in records:
+        key = (r.group, r.bowl, r.food, r.planned_scoops)
+        if r.episode >= planned.get(key, 0):
+            continue
+        mine = outcomes.setdefault((r.group, r.policy), {})
+        for j in range(r.planned_scoops):
+            mine[(*key, r.episode, r.seed, j)] = j < len(r.scoops) and r.scoops[j].success
+    out = []
+    for group in dict.fromkeys(c.group for c in conds):
+        ref = outcomes.get((group, policies[0]), {}) if policies else {}
+        for other in policies[1:]:
+            cmp = paired(policies[0], other, ref, outcomes.get((group, other), {}))
+            if cmp.pairs:
+                out.append((group, cmp))
     return out
 
 
@@ -170,6 +228,32 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
 
 def _pct(v: float | None, digits: int = 0) -> str:
     return "-" if v is None or math.isnan(v) else f"{100 * v:.{digits}f}%"
+
+
+def _rate_ci(v: float | None, ci: Interval | None) -> str:
+    """``45% [30, 61]``: a rate with its interval in %."""
+    if v is None or ci is None:
+        return _pct(v)
+    return f"{_pct(v)} [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def paired_table(comparisons: list[tuple[Group, PairedComparison]], policies: Sequence[str]) -> str:
+    """The first policy against each other one on the scoops they share."""
+    labels = policy_labels(policies)
+    head = ["group", "A", "B", "shared scoops", "A SUR", "B SUR", "A - B", "only A", "only B", "p (McNemar, exact)"]
+    lines = [_row(head), _row(["---"] * 3 + ["---:"] * (len(head) - 3))]
+    for group, c in comparisons:
+        diff = c.difference
+        lines.append(
+            _row(
+                [
+                    GROUP_TITLES[group], labels[c.a], labels[c.b], str(c.pairs), _pct(c.sur_a), _pct(c.sur_b),
+                    "-" if diff is None else f"{100 * diff:+.0f} pts", str(c.only_a), str(c.only_b),
+                    f"{c.p_value:.3g}",
+                ]
+            )
+        )  # fmt: skip
+    return "\n".join(lines)
 
 
 def _episodes(cells: list[CellStats]) -> str:
@@ -202,13 +286,13 @@ def markdown_table(cells: list[CellStats], groups: list[GroupStats], policies: S
             out = [GROUP_TITLES[group], bowl, food, _episodes(row)]
             for p in policies:
                 c = by_policy[p]
-                out += [_pct(c.sur), _pct(c.sfr), _pct(c.afs, 2)]
+                out += [_rate_ci(c.sur, c.sur_ci), _rate_ci(c.sfr, c.sfr_ci), _pct(c.afs, 2)]
             lines.append(_row(out))
         gs = {g.policy: g for g in groups if g.group == group}
         out = [f"**{GROUP_TITLES[group]} mean**", "", "", str(sum(g.episodes for g in gs.values()))]
         for p in policies:
             g = gs[p]
-            out += [_pct(g.sur), _pct(g.sfr), _pct(g.afs, 2)]
+            out += [_rate_ci(g.sur, g.sur_ci), _rate_ci(g.sfr, g.sfr_ci), _pct(g.afs, 2)]
         lines.append(_row(out))
     return "\n".join(lines)
 
@@ -243,9 +327,9 @@ def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
                     labels[c.policy],
                     str(c.episodes),
                     f"{c.scoops}/{c.planned_scoops}",
-                    _pct(c.sur),
-                    _pct(c.sfr),
-                    _pct(c.collision_rate),
+                    _rate_ci(c.sur, c.sur_ci),
+                    _rate_ci(c.sfr, c.sfr_ci),
+                    _rate_ci(c.collision_rate, c.collision_ci),
                     _pct(c.afs_per_scoop, 2),
                     _pct(c.afs_total, 2),
                     str(c.faults),
@@ -258,22 +342,29 @@ def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
 
 
 def markdown_report(
-    cells: list[CellStats], groups: list[GroupStats], policies: Sequence[tuple[str, str]], header: str
+    cells: list[CellStats],
+    groups: list[GroupStats],
+    policies: Sequence[tuple[str, str]],
+    header: str,
+    comparisons: list[tuple[Group, PairedComparison]] | None = None,
 ) -> str:
-    """eval.md: ``header``, the main table, its notes, the policies and the details table."""
+    """eval.md: ``header``, the main table, its notes, the policies, the paired comparisons and the
+    details table."""
     specs = [s for s, _ in policies]
     labels = policy_labels(specs)
     legend = "\n".join(f"- `{labels[s]}`: {d} (spec `{s}`)" for s, d in policies)
+    pairs = f"## Paired on shared seeds\n\n{paired_table(comparisons, specs)}\n\n" if comparisons else ""
     return (
         f"# imrl-eval\n\n{header}\n\n{markdown_table(cells, groups, specs)}\n\n{NOTES}\n\n"
-        f"Policies:\n\n{legend}\n\n## Details\n\n{details_table(cells, specs)}\n"
+        f"Policies:\n\n{legend}\n\n{pairs}## Details\n\n{details_table(cells, specs)}\n"
     )
 
 
 def write_plot(cells: list[CellStats], policies: Sequence[str], path: Path, title: str) -> Path:
     """Three panels (SUR, SFR, AFS), x = conditions grouped seen / unseen / AFS, one bar colour per
-    policy. AFS bars are the mean per scoop everywhere (one scale); an AFS run's total is written
-    over its bar."""
+    policy, SUR and SFR with Wilson 95 % whiskers. AFS bars are the mean per scoop everywhere (one
+    scale); an AFS run's total is written over its bar.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -304,6 +395,11 @@ def write_plot(cells: list[CellStats], policies: Sequence[str], path: Path, titl
             ys = [math.nan if v is None else 100 * v for v in vals]
             pos = [xi + (j - (n_pol - 1) / 2) * width for xi in xs]
             ax.bar(pos, ys, width=width * 0.95, color=colors[j % len(colors)], label=labels[p])
+            cis = [getattr(by[(*cond, p)], f"{attr}_ci", None) for cond in conds]
+            if attr != "afs_per_scoop" and any(ci is not None for ci in cis):  # Wilson 95 % whiskers
+                lo = [0.0 if ci is None or math.isnan(y) else y - 100 * ci[0] for ci, y in zip(cis, ys, strict=True)]
+                hi = [0.0 if ci is None or math.isnan(y) else 100 * ci[1] - y for ci, y in zip(cis, ys, strict=True)]
+                ax.errorbar(pos, ys, yerr=[lo, hi], fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)
             if attr == "afs_per_scoop":
                 for xp, cond, y in zip(pos, conds, ys, strict=True):
                     total = by[(*cond, p)].afs_total
@@ -361,6 +457,7 @@ def write_outputs(
     recs = list(records)
     cells = aggregate(m.conditions, m.specs, recs)
     groups = group_stats(cells)
+    comparisons = paired_comparisons(m.conditions, m.specs, recs)
     finished = sum(c.episodes for c in cells)
     planned = len(m.jobs)
     labels = policy_labels(m.specs)
@@ -387,6 +484,7 @@ def write_outputs(
         ],
         "cells": [c.as_dict() for c in cells],
         "groups": [g.as_dict() for g in groups],
+        "paired": [{"group": g, **c.as_dict()} for g, c in comparisons],
         "episodes": {"planned": planned, "finished": finished, "reused": reused, "run_now": finished - reused},
         "complete": finished == planned,
         "interrupted": interrupted,
@@ -396,7 +494,7 @@ def write_outputs(
     }
     paths = [out / "eval.json", out / "eval.md"]
     paths[0].write_text(json.dumps(summary, indent=2))
-    paths[1].write_text(markdown_report(cells, groups, m.policies, header))
+    paths[1].write_text(markdown_report(cells, groups, m.policies, header, comparisons))
     if finished:
         title = f"imrl-eval: {finished} episodes, seed {m.cfg.seed}, fill {m.cfg.fill_fraction:.2f}"
         paths.append(write_plot(cells, m.specs, out / "eval.png", title))

@@ -15,7 +15,14 @@ import pytest
 import imrl_ctrl.evaluation as ev
 from imrl_ctrl.cli.eval import main
 from imrl_ctrl.config import CONFIG_ROOT, ConfigError, load_yaml, parse_model
-from imrl_ctrl.eval_report import aggregate, group_stats, markdown_report, markdown_table, write_plot
+from imrl_ctrl.eval_report import (
+    aggregate,
+    group_stats,
+    markdown_report,
+    markdown_table,
+    paired_comparisons,
+    write_plot,
+)
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeLog, EpisodeRecord, StoreError, read_records, reusable
 from imrl_ctrl.evaluation import Condition, EvalConfig, conditions, episode_seed, plan
 from imrl_ctrl.sim.metrics import ScoopResult, summarize
@@ -197,11 +204,29 @@ def test_markdown_tables() -> None:
     assert lines[0].startswith("| group | bowl | food | episodes | expert SUR | expert SFR | expert AFS | bc SUR")
     assert len(lines) == 2 + 2 + 2  # head, rule, one condition + mean per group
     seen_row = lines[2].split(" | ")
-    assert seen_row[4:7] == ["50%", "50%", "2.50%"] and seen_row[3] == "4/2"
+    assert seen_row[4:7] == ["50% [15, 85]", "50% [15, 85]", "2.50%"] and seen_row[3] == "4/2"  # Wilson 2 of 4
     assert "**seen mean**" in lines[3] and "**AFS mean**" in lines[5]
     assert "2/0 x 3 scoops" in lines[4] and "7.00%" in lines[4] and lines[4].endswith("| - | - | - |")
     report = markdown_report(cells, group_stats(cells), [("expert", "the expert"), ("bc", "a BC policy")], "hdr")
     assert table in report and "## Details" in report and "a BC policy" in report and "refused" not in report
+    assert "Paired" not in report  # no comparison given
+
+
+def test_paired_comparisons_pair_scoops_by_seed_and_count_unrun_ones_as_failures() -> None:
+    recs = _synthetic()
+    cmps = paired_comparisons([SEEN, AFS], ["expert", "bc"], recs)
+    assert [g for g, _ in cmps] == ["seen"]  # bc has no AFS runs: nothing to pair there
+    c = cmps[0][1]
+    # bc ran episodes 0 (no scoop: a failure) and 1 (a collision); expert succeeded on 0, spilled on 1
+    assert (c.a, c.b, c.pairs, c.both, c.only_a, c.only_b, c.neither) == ("expert", "bc", 2, 0, 1, 0, 1)
+    assert c.difference == pytest.approx(0.5) and c.p_value == 1.0
+    recs.append(_record(SEEN, "bc", 2, [_scoop(0)]))  # a success where the expert succeeded too
+    c = paired_comparisons([SEEN], ["expert", "bc"], recs)[0][1]
+    assert (c.pairs, c.both, c.only_a) == (3, 1, 1)
+    cells = aggregate([SEEN], ["expert", "bc"], recs)
+    report = markdown_report(cells, group_stats(cells), [("expert", "e"), ("bc", "b")], "hdr", [("seen", c)])
+    assert "## Paired on shared seeds" in report
+    assert "| seen | expert | bc | 3 | 67% | 33% | +33 pts | 1 | 0 |" in report
 
 
 def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:

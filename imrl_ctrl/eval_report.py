@@ -458,7 +458,10 @@ def write_outputs(
     cells = aggregate(m.conditions, m.specs, recs)
     groups = group_stats(cells)
     comparisons = paired_comparisons(m.conditions, m.specs, recs)
+    wanted = {(c.group, c.bowl, c.food, c.scoops): c.episodes for c in m.conditions}
+    in_matrix = [r for r in recs if r.episode < wanted.get((r.group, r.bowl, r.food, r.planned_scoops), 0)]
     finished = sum(c.episodes for c in cells)
+    traj = finished > 0 and any(r.tip_path_mm and r.group in ("seen", "unseen") for r in in_matrix)
     planned = len(m.jobs)
     labels = policy_labels(m.specs)
     header = (
@@ -490,7 +493,12 @@ def write_outputs(
         "interrupted": interrupted,
         "wall_seconds": wall_seconds,
         "episode_wall_seconds": sum(c.wall_seconds for c in cells),
-        "files": {"episodes": EPISODES_FILE, "markdown": "eval.md", "plot": "eval.png" if finished else None},
+        "files": {
+            "episodes": EPISODES_FILE,
+            "markdown": "eval.md",
+            "plot": "eval.png" if finished else None,
+            "trajectories": "trajectories.png" if traj else None,
+        },
     }
     paths = [out / "eval.json", out / "eval.md"]
     paths[0].write_text(json.dumps(summary, indent=2))
@@ -498,4 +506,9 @@ def write_outputs(
     if finished:
         title = f"imrl-eval: {finished} episodes, seed {m.cfg.seed}, fill {m.cfg.fill_fraction:.2f}"
         paths.append(write_plot(cells, m.specs, out / "eval.png", title))
+        if traj:
+            from imrl_ctrl.trajectories import write_trajectory_plot
+
+            written = write_trajectory_plot(in_matrix, m.specs, labels, out / "trajectories.png", title)
+            paths += [written] if written is not None else []
     return Written(markdown_table(cells, groups, m.specs), paths)

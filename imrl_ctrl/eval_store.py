@@ -59,6 +59,9 @@ class EpisodeRecord:
     act_ms_p99: float | None
     wall_seconds: float
     sim_seconds: float
+    # the spoon tip (x, y, z) [mm] in the bowl frame at the policy rate, from the measured joints
+    # (imrl_ctrl/trajectories.py); empty in records written before it was kept
+    tip_path_mm: tuple[tuple[float, float, float], ...] = ()
 
     @property
     def key(self) -> RecordKey:
@@ -75,13 +78,14 @@ class EpisodeRecord:
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> EpisodeRecord:
         """The record of a JSON line; KeyError/TypeError/ValueError when it is not one."""
-        fields = {k: d[k] for k in cls.__dataclass_fields__ if k not in ("scoops", "metrics")}
+        fields = {k: d[k] for k in cls.__dataclass_fields__ if k not in ("scoops", "metrics", "tip_path_mm")}
         if fields["group"] not in ("seen", "unseen", "afs"):
             raise ValueError(f"unknown group {fields['group']!r}")
         return cls(
             **fields,
             scoops=tuple(ScoopResult(**s) for s in d["scoops"]),
             metrics=RunMetrics(**d["metrics"]) if d["metrics"] is not None else None,
+            tip_path_mm=tuple(tuple(p) for p in d.get("tip_path_mm", ())),
         )
 
 

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from imrl_ctrl.cli.eval import main
@@ -59,6 +60,25 @@ def test_the_files_agree(smoke: Path) -> None:
     md = (smoke / "eval.md").read_text()
     assert "| seen | white_circular | cereal | 1 |" in md and "| AFS | white_circular | cereal | 1 x 2 scoops |" in md
     assert (smoke / "eval.png").read_bytes()[:4] == b"\x89PNG"
+    assert (smoke / "trajectories.png").read_bytes()[:4] == b"\x89PNG" and summary["files"]["trajectories"]
+
+
+def test_the_tip_path_is_what_the_robot_did(smoke: Path) -> None:
+    """The recorded path, from the measured joints: the expert's spoon goes down into the bowl, stays
+    within its inner wall while below the rim, and comes back up."""
+    from imrl_ctrl.config import load_bowl
+    from imrl_ctrl.sim.bowls import make_bowl
+
+    rec = next(r for r in _lines(smoke) if r["group"] == "seen")
+    p = np.asarray(rec["tip_path_mm"])
+    assert p.ndim == 2 and p.shape[1] == 3 and len(p) > 30  # 10 Hz over the episode's seconds
+    geo = make_bowl(load_bowl(rec["bowl"]))
+    rim = 1e3 * geo.rim_height_m
+    below = p[:, 2] < rim
+    assert below.any() and p[0, 2] > rim and p[-1, 2] > rim, "down into the bowl and back out"
+    assert p[below, 2].min() >= 1e3 * geo.inner_bottom_z_m - 1.0, "never through the floor"
+    inside = geo.inner_boundary_distance(p[below, :2] / 1e3)
+    assert inside.min() > 0.0, "below the rim, the tip stays inside the inner wall"
 
 
 def test_a_rerun_reuses_every_episode(smoke: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -194,17 +194,20 @@ def _pooled(cells: list[CellStats], count: str) -> Interval | None:
     return wilson_interval(sum(getattr(c, count) for c in cells), n) if n else None
 
 
+def in_matrix(conds: list[Condition], records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
+    """The records of the matrix's episodes (a larger ``--episodes`` left more in the file)."""
+    planned = {(c.group, c.bowl, c.food, c.scoops): c.episodes for c in conds}
+    return [r for r in records if r.episode < planned.get((r.group, r.bowl, r.food, r.planned_scoops), 0)]
+
+
 def paired_comparisons(
     conds: list[Condition], policies: Sequence[str], records: Iterable[EpisodeRecord]
 ) -> list[tuple[Group, PairedComparison]]:
     """Per group, the first policy against each other one, scoop for scoop: episode i of a condition
     has the same seed for every policy, so its scoop j is the same scene (an unrun scoop fails)."""
-    planned = {(c.group, c.bowl, c.food, c.scoops): c.episodes for c in conds}
     outcomes: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
-    for r in records:
+    for r in in_matrix(conds, records):
         key = (r.group, r.bowl, r.food, r.planned_scoops)
-        if r.episode >= planned.get(key, 0):
-            continue
         mine = outcomes.setdefault((r.group, r.policy), {})
         for j in range(r.planned_scoops):
             mine[(*key, r.episode, r.seed, j)] = j < len(r.scoops) and r.scoops[j].success
@@ -458,10 +461,9 @@ def write_outputs(
     cells = aggregate(m.conditions, m.specs, recs)
     groups = group_stats(cells)
     comparisons = paired_comparisons(m.conditions, m.specs, recs)
-    wanted = {(c.group, c.bowl, c.food, c.scoops): c.episodes for c in m.conditions}
-    in_matrix = [r for r in recs if r.episode < wanted.get((r.group, r.bowl, r.food, r.planned_scoops), 0)]
+    matrix_recs = in_matrix(m.conditions, recs)
     finished = sum(c.episodes for c in cells)
-    traj = finished > 0 and any(r.tip_path_mm and r.group in ("seen", "unseen") for r in in_matrix)
+    traj = finished > 0 and any(r.tip_path_mm and r.group in ("seen", "unseen") for r in matrix_recs)
     planned = len(m.jobs)
     labels = policy_labels(m.specs)
     header = (
@@ -509,6 +511,6 @@ def write_outputs(
         if traj:
             from imrl_ctrl.trajectories import write_trajectory_plot
 
-            written = write_trajectory_plot(in_matrix, m.specs, labels, out / "trajectories.png", title)
+            written = write_trajectory_plot(matrix_recs, m.specs, labels, out / "trajectories.png", title)
             paths += [written] if written is not None else []
     return Written(markdown_table(cells, groups, m.specs), paths)

@@ -22,7 +22,6 @@ import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from imrl_ctrl.config import (
@@ -271,6 +270,7 @@ def _policy(spec: str, policy_hz: float, seed: int) -> Policy:
 def run_episode(job: Job) -> EpisodeRecord:
     """Run one episode (``job.run.scoops`` scoops from a fresh bowl, no images) and record it."""
     from imrl_ctrl.episode import run_scoops
+    from imrl_ctrl.sim.scene import bowl_origin
     from imrl_ctrl.telemetry import Telemetry
     from imrl_ctrl.trajectories import tip_path_mm
 
@@ -278,7 +278,7 @@ def run_episode(job: Job) -> EpisodeRecord:
     tel = Telemetry()
     res = run_scoops(job.run, job.bowl, job.food, job.robot, policy, tel, frames=False)
     ex = job.run.executor
-    origin = np.array([*job.run.sim.bowl_position_m, job.run.sim.table_height_m])
+    every = max(1, round(ex.servo_hz / ex.policy_hz))  # a tip-path point per policy step
     act = res.loop.get("policy_act_ms", {})
     t, c = job.task, job.task.condition
     return EpisodeRecord(
@@ -302,7 +302,7 @@ def run_episode(job: Job) -> EpisodeRecord:
         act_ms_p99=act.get("p99"),
         wall_seconds=res.wall_seconds,
         sim_seconds=res.sim_seconds,
-        tip_path_mm=tip_path_mm(tel.column("q_measured"), origin, max(1, round(ex.servo_hz / ex.policy_hz))),
+        tip_path_mm=tip_path_mm(tel.column("q_measured"), bowl_origin(job.run.sim), every),
     )
 
 

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from imrl_ctrl.eval_store import EpisodeRecord
+    from imrl_ctrl.sim.bowls import BowlGeometry
 
 #: episodes drawn per condition and policy at most (more hide each other)
 MAX_PATHS = 10
@@ -40,15 +41,19 @@ def tip_path_mm(
 
 
 @functools.lru_cache(maxsize=64)
-def _outline_mm(bowl: str) -> NDArray[np.float64] | None:
-    """The bowl's inner wall (K + 1, 2) [mm] from its config, closed; None when it cannot be loaded."""
+def _bowl(name: str) -> BowlGeometry | None:
+    """The bowl of that config name, for its inner wall and rim; None when it cannot be loaded."""
     from imrl_ctrl.config import ConfigError, load_bowl
     from imrl_ctrl.sim.bowls import make_bowl
 
     try:
-        geo = make_bowl(load_bowl(bowl))
+        return make_bowl(load_bowl(name))
     except (ConfigError, ValueError, OSError):
         return None
+
+
+def _outline_mm(geo: BowlGeometry) -> NDArray[np.float64]:
+    """The bowl's inner wall (K + 1, 2) [mm], closed."""
     v = 1e3 * geo.polygon_vertices_xy(geo.inner_apothem_m)
     return np.vstack([v, v[:1]])
 
@@ -70,7 +75,7 @@ def write_trajectory_plot(
     conds = list(dict.fromkeys((r.group, r.bowl, r.food) for r in records if r.group in groups))
     cmap = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
     colour = {c: cmap[i % len(cmap)] for i, c in enumerate(conds)}
-    outlines = {b: _outline_mm(b) for b in dict.fromkeys(c[1] for c in conds)}
+    bowls = {b: _bowl(b) for b in dict.fromkeys(c[1] for c in conds)}
     n_rows, n_cols = len(groups), len(policies)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.2 * n_cols + 2.4, 4.2 * n_rows), squeeze=False)
     for i, group in enumerate(groups):
@@ -86,11 +91,14 @@ def write_trajectory_plot(
                 drawn[key] = drawn.get(key, 0) + 1
                 p = np.asarray(r.tip_path_mm)
                 ax.plot(p[:, 0], p[:, 1], color=colour[key], lw=0.5, alpha=0.35)
-                low = np.where(p[:, 2] < _rim_mm(r.bowl), p[:, 1], math.nan)  # inside the bowl: solid
+                geo = bowls[r.bowl]
+                rim_mm = math.inf if geo is None else 1e3 * geo.rim_height_m
+                low = np.where(p[:, 2] < rim_mm, p[:, 1], math.nan)  # inside the bowl: solid
                 ax.plot(p[:, 0], low, color=colour[key], lw=1.1, alpha=0.8, label=f"{r.food} / {r.bowl}")
             for bowl in dict.fromkeys(k[1] for k in drawn):
-                ring = outlines.get(bowl)
-                if ring is not None:
+                geo = bowls[bowl]
+                if geo is not None:
+                    ring = _outline_mm(geo)
                     ax.plot(ring[:, 0], ring[:, 1], color="0.3", lw=0.8, ls="--")
             ax.set_aspect("equal")
             ax.set_xlim(-110, 110)
@@ -110,14 +118,3 @@ def write_trajectory_plot(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-@functools.lru_cache(maxsize=64)
-def _rim_mm(bowl: str) -> float:
-    from imrl_ctrl.config import ConfigError, load_bowl
-
-    try:
-        cfg = load_bowl(bowl)
-    except (ConfigError, OSError):
-        return math.inf
-    return 1e3 * (cfg.wall_thickness_m + cfg.depth_m)

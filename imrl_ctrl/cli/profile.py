@@ -198,6 +198,7 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
         "scoops": n_scoops,
         "physics_realtime_factor": rtf,
         "refused_segments": int(servo.get("refused_segments", 0)),
+        "switch_lead_max_s": ex.switch_lead_max_s,
         "servo_process": rep,
         "servo_process_summary": f"{fifo}, {aff}, gc {rep.get('gc', '?')}",
         "warm_up_s": ex.warm_up_s,

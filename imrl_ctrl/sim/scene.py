@@ -37,6 +37,12 @@ class SceneSpec:
     sim: SimConfig
 
 
+def bowl_origin(sim: SimConfig) -> NDArray[np.float64]:
+    """The bowl frame's origin (3,) [m] in the robot base frame: its centre on the table top."""
+    bx, by = sim.bowl_position_m
+    return np.array([bx, by, sim.table_height_m])
+
+
 def _look_at_xyaxes(eye: NDArray[np.float64], target: NDArray[np.float64]) -> list[float]:
     """MuJoCo camera xyaxes for a camera at ``eye`` looking at ``target`` with world z up."""
     fwd = target - eye
@@ -54,8 +60,7 @@ class World:
         self.scene = scene
         self.rng = np.random.default_rng(scene.seed)
         self.bowl: BowlGeometry = make_bowl(scene.bowl)
-        bx, by = scene.sim.bowl_position_m
-        self.bowl_origin_m = np.array([bx, by, scene.sim.table_height_m])
+        self.bowl_origin_m = bowl_origin(scene.sim)
         self.particles: ParticleSet = place_particles(scene.food, self.bowl, scene.fill_fraction, self.rng)
         self.model, self._particle_body, self._particle_geom = self._build()
         self.data = mujoco.MjData(self.model)

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from imrl_ctrl.types import Frames, frozen_array
+from imrl_ctrl.types import CameraModel, Frames, frozen_array
 
 UInt8Array = NDArray[np.uint8]
 
@@ -29,10 +29,13 @@ class CameraError(RuntimeError):
 @dataclass(frozen=True)
 class CameraFrame:
     """One colour image ``rgb`` (H, W, 3) uint8, taken at ``t_host`` [s] on this host's
-    monotonic clock (``time.monotonic``)."""
+    monotonic clock (``time.monotonic``); an RGB-D camera adds ``depth`` (H, W) float32 [m] along
+    its optical axis, aligned to the colour image, and its calibration ``camera``."""
 
     t_host: float
     rgb: UInt8Array
+    depth: NDArray[np.float32] | None = None
+    camera: CameraModel | None = None
 
 
 class Camera(Protocol):
@@ -61,7 +64,14 @@ class FrameHistory:
         self._wrist.clear()
         self._t.clear()
 
-    def push(self, wrist: UInt8Array, env: UInt8Array, t: float) -> Frames:
+    def push(
+        self,
+        wrist: UInt8Array,
+        env: UInt8Array,
+        t: float,
+        env_depth: NDArray[np.float32] | None = None,
+        env_camera: CameraModel | None = None,
+    ) -> Frames:
         self._wrist = [*self._wrist, wrist][-self.k :]
         self._t = [*self._t, t][-self.k :]
         pad = self.k - len(self._wrist)
@@ -69,6 +79,8 @@ class FrameHistory:
             wrist=frozen_array(np.stack([self._wrist[0]] * pad + self._wrist), dtype=np.uint8),
             env=frozen_array(env, dtype=np.uint8),
             t=frozen_array([self._t[0]] * pad + self._t),
+            env_depth=None if env_depth is None else frozen_array(env_depth, dtype=np.float32),
+            env_camera=env_camera,
         )
 
 
@@ -99,7 +111,7 @@ class CameraPair:
             if age > self.max_age_s:
                 raise CameraError(f"the {cam.name} camera's newest frame is {age:.3f} s old (limit {self.max_age_s} s)")
         self.ages_s.append(ages)
-        return self.history.push(wrist.rgb, env.rgb, t)
+        return self.history.push(wrist.rgb, env.rgb, t, env_depth=env.depth, env_camera=env.camera)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)

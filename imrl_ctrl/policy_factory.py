@@ -7,8 +7,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from imrl_ctrl.config import ConfigError
-from imrl_ctrl.sim.expert import ScriptedExpert
+from imrl_ctrl.sim.expert import MAX_IK_STEP_RAD, ScriptedExpert
+from imrl_ctrl.sim.planning import joints_for_tip, tip_params
+from imrl_ctrl.sim.robot import IKError
 from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
 
@@ -18,7 +22,12 @@ class PolicySpecError(ConfigError):
 
 class LearnedPolicy:
     """The Policy protocol over ``policies.runtime.BCRuntime``: the newest eye-in-hand frame, the
-    environment frame and the measured joint positions in, the next joint target out."""
+    environment frame and the measured joint positions in, the next joint target out.
+
+    An anchored runtime answers with the spoon tip's next pose; it is turned into the joint target
+    here, by the UR3e's closed-form IK on the arm branch of the last target (a pose out of reach,
+    or reachable only on another branch, holds the last target: the executor still validates it).
+    It also gets the environment camera's depth and calibration and the tip's pose at q (FK)."""
 
     needs_frames = True
 
@@ -26,22 +35,39 @@ class LearnedPolicy:
         self.runtime = runtime
         self.name = name
         self.last_progress = 0.0
+        self.ik_holds = 0  # anchored: steps whose tip pose had no IK solution on the branch
+        self._q_last: Any = None
 
     def reset(self, *, seed: int | None = None) -> None:
         self.runtime.reset(seed=seed)
+        self._q_last = None
+
+    def runtime_inputs(self, obs: Observation) -> dict[str, Any]:
+        """What ``BCRuntime.act`` takes from an observation, except the time."""
+        f = obs.frames
+        if f is None:
+            raise ValueError("the learned policy needs camera frames; the observer was built without them")
+        args: dict[str, Any] = {"wrist_rgb": f.wrist[-1], "env_rgb": f.env, "q": obs.q}
+        if getattr(self.runtime, "anchored", False):
+            cam = f.env_camera
+            args.update(env_depth=f.env_depth, env_camera=None if cam is None else (cam.K, cam.T_base_cam),
+                        tip=tip_params(obs.q))
+        return args
 
     def act(self, obs: Observation) -> JointTarget | None:
-        if obs.frames is None:
-            raise ValueError("the learned policy needs camera frames; the observer was built without them")
-        a = self.runtime.act(obs.frames.wrist[-1], obs.frames.env, obs.q, obs.t)
+        a = self.runtime.act(t=obs.t, **self.runtime_inputs(obs))
         self.last_progress = a.progress
-        return JointTarget(t_obs=obs.t, q=frozen_array(a.q_target, (6,)), phase="bc", done=a.done)
-
-    @property
-    def plan_info(self) -> dict[str, Any]:
-        """What the run's events record about each scoop."""
-        return {"scoop_point_found": self.runtime.scoop_point_found, "progress": self.last_progress}
-
+        if a.tip_target is not None:
+            q_near = self._q_last if self._q_last is not None else obs.q
+            try:
+                q = joints_for_tip(a.tip_target, q_near, MAX_IK_STEP_RAD)
+            except IKError:
+                self.ik_holds += 1
+                q = q_near
+        else:
+            q = a.q_target
+        self._q_last = np.array(q, dtype=np.float64)
+        return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
 
 def make_policy(spec: str, policy_hz: float, seed: int, *, sample: bool = False) -> tuple[Policy, str]:
     """The policy named by ``spec`` and a one-line description of it (printed by the commands).

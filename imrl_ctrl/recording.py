@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from imrl_ctrl import __version__
 from imrl_ctrl.sim.labels import fullness_of
 from imrl_ctrl.sim.metrics import ScoopResult
+from imrl_ctrl.sim.planning import tip_params
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.types import JointTarget, Observation, Policy
 from policies.demos import LAYOUT_VERSION, OBS_KEYS, demo_name
@@ -46,8 +47,11 @@ class OutputExistsError(RecordingError):
 class DemoSteps:
     """One demo's recorded steps. T steps; H x W the render size.
 
-    t: (T,) [s]; eye_in_hand_rgb, env_rgb: (T, H, W, 3) uint8; joint_pos: (T, 6) [rad];
-    joint_vel: (T, 6) [rad/s]; actions: (T, 6) [rad]; phase: T names; eye_in_hand_food_mask,
+    t: (T,) [s]; eye_in_hand_rgb, env_rgb: (T, H, W, 3) uint8; env_depth: (T, H, W) float16 [m];
+    joint_pos: (T, 6) [rad]; tip_pose: (T, 5) the spoon tip at joint_pos (x, y, z [m], pitch, yaw
+    [rad]); joint_vel: (T, 6) [rad/s]; actions: (T, 6) [rad]; tip_targets: (T, 5) the tip at each
+    action; env_camera_intrinsics (9,), env_camera_pose (16,): the environment camera's calibration (row-major);
+    phase: T names; eye_in_hand_food_mask,
     env_food_mask: (T, H, W) bool; scoop_point: (T, 2) float32 normalised (x, y), NaN where
     invalid; scoop_point_valid: (T,) bool; fullness: (T,) float32 in [0, 1]; food, property,
     bowl: the scene's labels (from the simulator); done: the last step's target said done.
@@ -56,9 +60,14 @@ class DemoSteps:
     t: NDArray[np.float64]
     eye_in_hand_rgb: NDArray[np.uint8]
     env_rgb: NDArray[np.uint8]
+    env_depth: NDArray[np.float16]
     joint_pos: NDArray[np.float64]
+    tip_pose: NDArray[np.float64]
     joint_vel: NDArray[np.float64]
     actions: NDArray[np.float64]
+    tip_targets: NDArray[np.float64]
+    env_camera_intrinsics: NDArray[np.float64]
+    env_camera_pose: NDArray[np.float64]
     phase: tuple[str, ...]
     eye_in_hand_food_mask: NDArray[np.bool_]
     env_food_mask: NDArray[np.bool_]
@@ -139,15 +148,23 @@ class RecordingPolicy:
             )
         if self._labels is None:
             self._labels = (priv.food.name, priv.food.property, priv.bowl.config.name)
+        fr = obs.frames
+        if fr.env_depth is None or fr.env_camera is None:
+            raise RecordingError("RecordingPolicy needs the environment camera's depth and calibration in the frames")
         env_mask = priv.food_masks["env_cam"]
         x, y, valid = scoop_point_of(env_mask)
         return {
             "t": obs.t,
-            "eye_in_hand_rgb": np.array(obs.frames.wrist[-1], dtype=np.uint8),
-            "env_rgb": np.array(obs.frames.env, dtype=np.uint8),
+            "eye_in_hand_rgb": np.array(fr.wrist[-1], dtype=np.uint8),
+            "env_rgb": np.array(fr.env, dtype=np.uint8),
+            "env_depth": np.array(fr.env_depth, dtype=np.float16),
+            "env_camera_intrinsics": np.asarray(fr.env_camera.K, dtype=np.float64).ravel(),
+            "env_camera_pose": np.asarray(fr.env_camera.T_base_cam, dtype=np.float64).ravel(),
             "joint_pos": np.array(obs.q, dtype=np.float64),
+            "tip_pose": tip_params(obs.q),
             "joint_vel": np.array(obs.dq, dtype=np.float64),
             "actions": np.array(target.q, dtype=np.float64),
+            "tip_targets": tip_params(target.q),
             "phase": target.phase,
             "eye_in_hand_food_mask": np.array(priv.food_masks["wrist_cam"], dtype=bool),
             "env_food_mask": np.array(env_mask, dtype=bool),
@@ -171,9 +188,14 @@ class RecordingPolicy:
             t=col("t", np.float64),
             eye_in_hand_rgb=col("eye_in_hand_rgb", np.uint8),
             env_rgb=col("env_rgb", np.uint8),
+            env_depth=col("env_depth", np.float16),
             joint_pos=col("joint_pos", np.float64),
+            tip_pose=col("tip_pose", np.float64),
             joint_vel=col("joint_vel", np.float64),
             actions=col("actions", np.float64),
+            tip_targets=col("tip_targets", np.float64),
+            env_camera_intrinsics=np.asarray(rows[0]["env_camera_intrinsics"]),
+            env_camera_pose=np.asarray(rows[0]["env_camera_pose"]),
             phase=tuple(str(r["phase"]) for r in rows),
             eye_in_hand_food_mask=col("eye_in_hand_food_mask", np.bool_),
             env_food_mask=col("env_food_mask", np.bool_),
@@ -294,6 +316,7 @@ class DemoWriter:
                     else:
                         obs.create_dataset(key, data=arr)
                 g.create_dataset("actions", data=steps.actions)
+                g.create_dataset("tip_targets", data=steps.tip_targets)
                 g.create_dataset("rewards", data=rewards)
                 g.create_dataset("dones", data=dones)
                 g.create_dataset("phase", data=np.array([p.encode() for p in steps.phase], dtype="S"))
@@ -309,6 +332,8 @@ class DemoWriter:
                     "success": success,
                     "scooped_count": result.scooped_count if result is not None else 0,
                     "policy": policy,
+                    "env_camera_intrinsics": np.asarray(steps.env_camera_intrinsics, dtype=np.float64).reshape(9),
+                    "env_camera_pose": np.asarray(steps.env_camera_pose, dtype=np.float64).reshape(16),
                 }
                 g.attrs.update(attrs)
                 successes = [*self._successes, name] if success else self._successes

@@ -88,13 +88,27 @@ class JointTarget:
 
 
 @dataclass(frozen=True)
+class CameraModel:
+    """A calibrated pinhole camera, as ROS's CameraInfo plus its tf: ``K`` (3, 3) intrinsics [px]
+    and ``T_base_cam`` (4, 4), the camera's pose in the robot base frame [m], OpenCV axes (x right,
+    y down, z along the optical axis). Pixel (row, col) has its centre at (col + 0.5, row + 0.5)."""
+
+    K: FloatArray
+    T_base_cam: FloatArray
+
+
+@dataclass(frozen=True)
 class Frames:
     """Camera frames: ``wrist`` shape (k, H, W, 3) uint8 (oldest first), ``env`` shape (H, W, 3) uint8,
-    ``t`` shape (k,) [s], the time of each wrist frame."""
+    ``t`` shape (k,) [s], the time of each wrist frame. ``env_depth`` (H, W) float32 [m]: the
+    environment camera's depth along its optical axis (an RGB-D camera; None where the camera has
+    none), and ``env_camera`` its calibration (None where uncalibrated)."""
 
     wrist: UInt8Array
     env: UInt8Array
     t: FloatArray
+    env_depth: FloatArray | None = None
+    env_camera: CameraModel | None = None
 
 
 @dataclass(frozen=True)

@@ -153,7 +153,7 @@ def open_cameras(rtde: RtdeConfig) -> CameraPair | None:
 
     wrist = UrsimCamera(rtde.host, "wrist_cam", rtde.camera_port)
     try:
-        env = UrsimCamera(rtde.host, "env_cam", rtde.camera_port)
+        env = UrsimCamera(rtde.host, "env_cam", rtde.camera_port, depth=True)  # RGB-D, as an anchored policy needs
     except CameraError:
         wrist.close()
         raise

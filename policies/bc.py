@@ -104,15 +104,33 @@ class ActionNorm:
         return a * self.std + self.mean
 
 
-def action_from_target(target: Any, q: Any, kind: str) -> Any:
-    """What the mixture models for a next joint target (6,) or (B, 6) [rad] at joint positions q:
-    the target itself (``absolute``) or its offset from q (``delta``). numpy or torch."""
-    return target - q if kind == "delta" else target
+#: the action kind whose targets are tip poses relative to the scoop point (the others: joint targets)
+ANCHORED = "anchored"
+#: a tip pose: x, y, z [m] (base frame), pitch, yaw [rad] (``imrl_ctrl.sim.planning.tip_params``)
+TIP_DIM = 5
 
 
-def target_from_action(action: Any, q: Any, kind: str) -> Any:
-    """The inverse of ``action_from_target``: the next joint target [rad]."""
-    return action + q if kind == "delta" else action
+def action_from_target(target: Any, ref: Any, kind: str) -> Any:
+    """What the mixture models for a next target: the target itself (``absolute``), its offset from
+    the joint positions ``ref`` (``delta``), or, for a tip-pose target (5,), its offset from the
+    scoop anchor ``ref`` (x, y, z, 0, 0) (``anchored``). (D,) or (B, D); numpy or torch."""
+    return target if kind == "absolute" else target - ref
+
+
+def target_from_action(action: Any, ref: Any, kind: str) -> Any:
+    """The inverse of ``action_from_target``: the next target (joints [rad], or a tip pose)."""
+    return action if kind == "absolute" else action + ref
+
+
+def action_size(kind: str) -> int:
+    """Dimensions of an action: a tip pose (anchored) or a joint target."""
+    return TIP_DIM if kind == ANCHORED else 6
+
+
+def extra_size(kind: str, frames: int) -> int:
+    """Inputs beyond z, the scoop point, joints and time: for ``anchored`` the last k tip poses
+    relative to the anchor and the rim's height above the anchor."""
+    return frames * TIP_DIM + 1 if kind == ANCHORED else 0
 
 
 def frame_z_dim(z_vp_dim: int, z_u_dim: int) -> int:
@@ -133,13 +151,16 @@ class BCNet(nn.Module):
     ``fullness_head``), passed in and owned here so that BC fine-tunes them.
 
     Normalisation statistics are buffers (they are saved with the weights): ``q_mean``, ``q_std`` (6,)
-    [rad] of the joint inputs, ``act_mean``, ``act_std`` (6,) [rad] of the actions, ``t_scale`` [s].
+    [rad] of the joint inputs, ``act_mean``, ``act_std`` (D,) of the actions, ``x_mean``, ``x_std``
+    (E,) of the extra inputs (only when E > 0), ``t_scale`` [s].
     """
 
     q_mean: torch.Tensor
     q_std: torch.Tensor
     act_mean: torch.Tensor
     act_std: torch.Tensor
+    x_mean: torch.Tensor
+    x_std: torch.Tensor
     t_scale: torch.Tensor
 
     def __init__(
@@ -155,6 +176,7 @@ class BCNet(nn.Module):
         time_input: bool,
         action_dim: int = 6,
         z_dropout: float = 0.0,
+        extra_dim: int = 0,
     ) -> None:
         super().__init__()
         for key in ("vp_proj", "u_proj", "fullness_head"):
@@ -162,9 +184,9 @@ class BCNet(nn.Module):
                 raise ValueError(f"BCNet needs the representation head {key!r}")
         self.heads = heads
         self.frames, self.time_input, self.action_dim, self.feat_dim = frames, time_input, action_dim, feat_dim
-        self.z_dropout = z_dropout
+        self.z_dropout, self.extra_dim = z_dropout, extra_dim
         zf = frame_z_dim(z_vp_dim, z_u_dim)
-        in_dim = frames * zf + zf + 2 + frames * action_dim + (1 if time_input else 0)
+        in_dim = frames * zf + zf + 2 + frames * 6 + (1 if time_input else 0) + extra_dim
         layers: list[nn.Module] = []
         d = in_dim
         for h in hidden:
@@ -173,10 +195,13 @@ class BCNet(nn.Module):
         self.mlp = nn.Sequential(*layers)
         self.gmm = GMMHead(d, action_dim, modes, min_std)
         self.progress = nn.Linear(d, 1)
-        for name in ("q_mean", "act_mean"):
-            self.register_buffer(name, torch.zeros(action_dim))
-        for name in ("q_std", "act_std"):
-            self.register_buffer(name, torch.ones(action_dim))
+        self.register_buffer("q_mean", torch.zeros(6))
+        self.register_buffer("q_std", torch.ones(6))
+        self.register_buffer("act_mean", torch.zeros(action_dim))
+        self.register_buffer("act_std", torch.ones(action_dim))
+        if extra_dim:  # only then: a joint-target checkpoint holds no such buffers
+            self.register_buffer("x_mean", torch.zeros(extra_dim))
+            self.register_buffer("x_std", torch.ones(extra_dim))
         self.register_buffer("t_scale", torch.ones(()))
 
     @property
@@ -196,9 +221,11 @@ class BCNet(nn.Module):
         scoop_xy: torch.Tensor,
         q_hist: torch.Tensor,
         t_s: torch.Tensor,
+        extra: torch.Tensor | None = None,
     ) -> BCOutput:
         """wrist_f (B, k, F) oldest first, env_f (B, F), scoop_xy (B, 2) normalised image coordinates,
-        q_hist (B, k, 6) [rad] oldest first, t_s (B,) [s] since the scoop's first step."""
+        q_hist (B, k, 6) [rad] oldest first, t_s (B,) [s] since the scoop's first step; extra (B, E)
+        the extra inputs (``extra_dim``), unnormalised."""
         b = wrist_f.shape[0]
         qn = (q_hist - self.q_mean) / self.q_std
         zw, ze = self.frame_z(wrist_f).reshape(b, -1), self.frame_z(env_f)
@@ -207,6 +234,11 @@ class BCNet(nn.Module):
         parts = [zw, ze, scoop_xy, qn.reshape(b, -1)]
         if self.time_input:
             parts.append((t_s / self.t_scale)[:, None])
+        if self.extra_dim:
+            if extra is None or extra.shape != (b, self.extra_dim):
+                got = None if extra is None else tuple(extra.shape)
+                raise ValueError(f"this network takes extra inputs of shape ({b}, {self.extra_dim}), got {got}")
+            parts.append((extra - self.x_mean) / self.x_std)
         h = self.mlp(torch.cat(parts, dim=-1))
         return BCOutput(self.gmm(h), self.progress(h).squeeze(-1))
 
@@ -233,6 +265,8 @@ def policy_model_from(rep: RepresentationModel, model_cfg: BCModelConfig, input_
         model_cfg.modes,
         model_cfg.min_std,
         model_cfg.time_input,
+        action_dim=action_size(model_cfg.action),
         z_dropout=model_cfg.z_dropout,
+        extra_dim=extra_size(model_cfg.action, model_cfg.frames),
     )
     return PolicyModel(rep.encoder, net, input_size_px)

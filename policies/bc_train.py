@@ -12,7 +12,11 @@ inputs get Gaussian noise (``q_noise_rad``) while the target stays the demonstra
 so the network sees states a little off the demonstrations and learns to return to them.
 
 The scoop point is computed as the runtime computes it, by segmenting the first environment frame
-of each demo (``policies.runtime.scoop_xy``), so training and deployment see the same input.
+of each demo (``policies.runtime.scoop_xy``), so training and deployment see the same input; so is
+the anchored action's scoop anchor (``policies.scene_anchor``, from that frame's depth and the
+camera's calibration). For ``action: anchored`` the target is the demonstrated tip pose at the next
+joint target relative to the anchor, and the inputs add the last k tip poses relative to it (with
+``tip_noise_m`` / ``q_noise_rad`` noise) and the rim's height above it.
 The deployable checkpoint (``OUT/policy``) stores its weights at ``storage`` precision; the model is
 rounded to that precision before the final evaluation, so what is evaluated is what is shipped.
 """
@@ -32,13 +36,22 @@ import torch
 from numpy.typing import NDArray
 from torch.nn import functional as F  # noqa: N812
 
-from policies.bc import ActionNorm, PolicyModel, action_from_target, nll, policy_model_from, target_from_action
+from policies.bc import (
+    ANCHORED,
+    TIP_DIM,
+    ActionNorm,
+    PolicyModel,
+    action_from_target,
+    nll,
+    policy_model_from,
+)
 from policies.checkpoint import CheckpointError, save_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import DataError
 from policies.demos import DemoFile, DemoFormatError
 from policies.representation import RepresentationModel
 from policies.runtime import POLICY_KIND, encode, scoop_xy
+from policies.scene_anchor import scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 from policies.train import write_csv
 
@@ -47,14 +60,21 @@ from policies.train import write_csv
 class BCData:
     """Every step of a set of demos, concatenated (N steps in all, k frames of history).
 
-    wrist_f, env_f: (N, F) encoder features; q, actions: (N, 6) [rad]; t_rel: (N,) [s] since the
-    demo's first step; xy: (N, 2) the demo's scoop point; progress: (N,) in [0, 1]; hist: (N, k)
-    indices of each step's history, oldest first; demos: names; lengths: steps per demo."""
+    wrist_f, env_f: (N, F) encoder features; q, actions: (N, 6) [rad]; tip, tip_targets: (N, 5) the
+    tip at q and at the action (x, y, z [m], pitch, yaw [rad]); anchor: (N, 5) the demo's scoop
+    anchor (x, y, z [m], 0, 0), NaN where none was found; rim_gap: (N,) [m] the rim above it; t_rel:
+    (N,) [s] since the demo's first step; xy: (N, 2) the demo's scoop point; progress: (N,) in
+    [0, 1]; hist: (N, k) indices of each step's history, oldest first; demos: names; lengths:
+    steps per demo."""
 
     wrist_f: torch.Tensor
     env_f: torch.Tensor
     q: torch.Tensor
     actions: torch.Tensor
+    tip: torch.Tensor
+    tip_targets: torch.Tensor
+    anchor: torch.Tensor
+    rim_gap: torch.Tensor
     t_rel: torch.Tensor
     xy: torch.Tensor
     progress: torch.Tensor
@@ -90,7 +110,8 @@ def load_bc_data(
     """Read and encode the demos ``names`` of the file at ``path``."""
     from tqdm import tqdm
 
-    parts: dict[str, list[Any]] = {key: [] for key in ("wrist_f", "env_f", "q", "actions", "t_rel", "xy", "progress")}
+    keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "rim_gap", "t_rel", "xy", "progress")
+    parts: dict[str, list[Any]] = {key: [] for key in keys}
     hist: list[NDArray[np.int64]] = []
     lengths: list[int] = []
     found: list[bool] = []
@@ -99,12 +120,20 @@ def load_bc_data(
         raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
     with DemoFile(path) as f:
         for name in tqdm(names, desc="encoding demos", unit="demo", disable=not progress, dynamic_ncols=True):
-            d = f.demo(name, obs_keys=["eye_in_hand_rgb", "env_rgb", "joint_pos", "t"])
+            d = f.demo(name, obs_keys=["eye_in_hand_rgb", "env_rgb", "env_depth", "joint_pos", "tip_pose", "t"])
             n = d.num_samples
             if n < 2:
                 raise DataError(f"{path}: {name} has {n} step(s); a demo needs at least 2")
             xy = scoop_xy(d.obs["env_rgb"][0], segmenter)
             found.append(xy is not None)
+            K = np.asarray(d.attrs["env_camera_intrinsics"], dtype=np.float64).reshape(3, 3)
+            T_cam = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
+            anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T_cam, segmenter)
+            a5 = [*anchor.point_m, 0.0, 0.0] if anchor is not None else [np.nan] * TIP_DIM
+            parts["anchor"].append(torch.tensor([a5] * n, dtype=torch.float32))
+            parts["rim_gap"].append(torch.full((n,), anchor.rim_gap_m if anchor is not None else np.nan))
+            parts["tip"].append(torch.as_tensor(d.obs["tip_pose"], dtype=torch.float32))
+            parts["tip_targets"].append(torch.as_tensor(d.tip_targets, dtype=torch.float32))
             parts["wrist_f"].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px))
             parts["env_f"].append(encode(encoder, d.obs["env_rgb"], size_px))
             parts["q"].append(torch.as_tensor(d.obs["joint_pos"], dtype=torch.float32))
@@ -124,40 +153,83 @@ def load_bc_data(
                   scoop_point_found=found)
 
 
-def _fill_scoop_points(data: BCData, default_xy: torch.Tensor) -> None:
-    missing = torch.isnan(data.xy).any(-1)
-    data.xy[missing] = default_xy
+@dataclass(frozen=True)
+class SceneDefaults:
+    """What stands in for a scoop point or anchor the segmenter did not find: the training demos'
+    means. xy (2,) normalised image coordinates; anchor (5,) (x, y, z [m], 0, 0); rim_gap [m]."""
+
+    xy: torch.Tensor
+    anchor: torch.Tensor
+    rim_gap: float
+
+    @staticmethod
+    def of(data: BCData) -> SceneDefaults:
+        return SceneDefaults(torch.nanmean(data.xy, dim=0), torch.nan_to_num(torch.nanmean(data.anchor, dim=0)),
+                             float(torch.nan_to_num(torch.nanmean(data.rim_gap))))
+
+    def fill(self, data: BCData) -> None:
+        data.xy[torch.isnan(data.xy).any(-1)] = self.xy
+        data.anchor[torch.isnan(data.anchor).any(-1)] = self.anchor
+        data.rim_gap[torch.isnan(data.rim_gap)] = self.rim_gap
 
 
-def _targets(model: PolicyModel, cfg: BCTrainConfig, actions: torch.Tensor, q_now: torch.Tensor) -> torch.Tensor:
-    return model.bc.action_norm.normalize(action_from_target(actions, q_now, cfg.model.action))
+def _targets(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """The demonstrated next targets of steps ``idx`` as the mixture models them (unnormalised)."""
+    if cfg.model.action == ANCHORED:
+        return action_from_target(data.tip_targets[idx], ref, ANCHORED)
+    return action_from_target(data.actions[idx], ref, cfg.model.action)
 
 
-def _forward(model: PolicyModel, data: BCData, idx: torch.Tensor, q_noise: torch.Tensor | None = None) -> Any:
+def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch.Tensor | None) -> torch.Tensor | None:
+    """The anchored network's extra inputs: the last k tip poses relative to the anchor, the rim gap."""
+    if cfg.model.action != ANCHORED:
+        return None
+    rel = data.tip[data.hist[idx]] - data.anchor[idx][:, None, :]
+    if tip_noise is not None:
+        rel = rel + tip_noise
+    return torch.cat([rel.reshape(len(idx), -1), data.rim_gap[idx][:, None]], dim=-1)
+
+
+def _forward(
+    model: PolicyModel,
+    cfg: BCTrainConfig,
+    data: BCData,
+    idx: torch.Tensor,
+    q_noise: torch.Tensor | None = None,
+    tip_noise: torch.Tensor | None = None,
+) -> Any:
+    """The network on steps ``idx``, and each step's reference for its action (the joint positions,
+    or the anchor)."""
     h = data.hist[idx]
     q_hist = data.q[h]
     if q_noise is not None:
         q_hist = q_hist + q_noise
-    out = model.bc(data.wrist_f[h], data.env_f[idx], data.xy[idx], q_hist, data.t_rel[idx])
-    return out, q_hist[:, -1]
+    out = model.bc(data.wrist_f[h], data.env_f[idx], data.xy[idx], q_hist, data.t_rel[idx],
+                   _extra(cfg, data, idx, tip_noise))
+    return out, data.anchor[idx] if cfg.model.action == ANCHORED else q_hist[:, -1]
 
 
 def evaluate_bc(model: PolicyModel, cfg: BCTrainConfig, data: BCData) -> dict[str, float]:
-    """On every step of ``data``: NLL, the deterministic action's error [rad] (mean abs, and the mean
-    over steps of the worst joint), progress MAE, and how often done would be said too early."""
+    """On every step of ``data``: NLL, the deterministic action's error (joint targets [rad]: mean
+    abs, and the mean over steps of the worst joint; tip poses: position [mm] and angles [rad]),
+    progress MAE, and how often done would be said too early."""
     model.eval()
     with torch.inference_mode():
         idx = torch.arange(len(data))
-        out, q_now = _forward(model, data, idx)
-        tgt = _targets(model, cfg, data.actions, q_now)
-        pred = target_from_action(model.bc.action_norm.denormalize(out.mixture.mode()), q_now, cfg.model.action)
-        err = (pred - data.actions).abs()
+        out, ref = _forward(model, cfg, data, idx)
+        tgt = _targets(cfg, data, idx, ref)
+        pred = model.bc.action_norm.denormalize(out.mixture.mode())
+        err = (pred - tgt).abs()
         prog = torch.sigmoid(out.progress_logit)
         early = (prog >= cfg.model.done_progress) & (data.progress < 0.9)
+        if cfg.model.action == ANCHORED:
+            errs = {"tip_mae_mm": float(err[:, :3].mean() * 1e3), "action_mae_rad": float(err[:, 3:].mean()),
+                    "action_max_joint_rad": float(err[:, 3:].max(-1).values.mean())}
+        else:
+            errs = {"action_mae_rad": float(err.mean()), "action_max_joint_rad": float(err.max(-1).values.mean())}
         return {
-            "nll": float(nll(out.mixture, tgt)),
-            "action_mae_rad": float(err.mean()),
-            "action_max_joint_rad": float(err.max(-1).values.mean()),
+            "nll": float(nll(out.mixture, model.bc.action_norm.normalize(tgt))),
+            **errs,
             "progress_mae": float((prog - data.progress).abs().mean()),
             "early_done_fraction": float(early.float().mean()),
         }
@@ -177,9 +249,16 @@ def _normalise(model: PolicyModel, cfg: BCTrainConfig, train: BCData) -> None:
     norm_q = ActionNorm.fit(train.q)
     bc.q_mean.copy_(norm_q.mean)
     bc.q_std.copy_(norm_q.std)
-    norm_a = ActionNorm.fit(action_from_target(train.actions, train.q, cfg.model.action))
+    idx = torch.arange(len(train))
+    ref = train.anchor if cfg.model.action == ANCHORED else train.q  # each step's own, unnoised
+    norm_a = ActionNorm.fit(_targets(cfg, train, idx, ref))
     bc.act_mean.copy_(norm_a.mean)
     bc.act_std.copy_(norm_a.std)
+    extra = _extra(cfg, train, idx, None)
+    if extra is not None:
+        norm_x = ActionNorm.fit(extra)
+        bc.x_mean.copy_(norm_x.mean)
+        bc.x_std.copy_(norm_x.std)
     bc.t_scale.fill_(max(float(train.t_rel.max()), 1e-3))  # the longest demo's duration [s]
 
 
@@ -219,8 +298,13 @@ def save_policy(
     default_xy: list[float],
     demos: dict[str, Any],
     meta: dict[str, Any],
+    *,
+    default_anchor_m: list[float] | None = None,
+    default_rim_gap_m: float = 0.0,
 ) -> dict[str, Any]:
-    """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config."""
+    """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
+    ``default_xy``, ``default_anchor_m`` (3,) and ``default_rim_gap_m``: what the runtime uses where
+    its segmenter finds no food (the training demos' means)."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -228,6 +312,8 @@ def save_policy(
         "foods": list(foods),
         "max_steps": int(max_steps),
         "default_scoop_xy": [float(v) for v in default_xy],
+        "default_anchor_m": [float(v) for v in (default_anchor_m or [0.0, 0.0, 0.0])[:3]],
+        "default_rim_gap_m": float(default_rim_gap_m),
         "demos": demos,
     }
     model.eval()
@@ -269,10 +355,10 @@ def train_bc(
     k = cfg.model.frames
     train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress)
     valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress) if valid_names else None
-    default_xy = torch.nanmean(train.xy, dim=0)
-    _fill_scoop_points(train, default_xy)
-    if valid is not None:
-        _fill_scoop_points(valid, default_xy)
+    defaults = SceneDefaults.of(train)
+    for part in (train, valid):
+        if part is not None:
+            defaults.fill(part)
     log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
         f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos")
     torch.manual_seed(o.seed)
@@ -292,8 +378,10 @@ def train_bc(
         for s in range(steps):
             idx = perm[s * o.batch_size : (s + 1) * o.batch_size]
             noise = torch.randn((len(idx), k, 6), generator=gen) * o.q_noise_rad if o.q_noise_rad > 0 else None
-            out_b, q_now = _forward(model, train, idx, noise)
-            loss_nll = nll(out_b.mixture, _targets(model, cfg, train.actions[idx], q_now))
+            tip_noise = torch.randn((len(idx), k, TIP_DIM), generator=gen) * torch.tensor(
+                [o.tip_noise_m] * 3 + [o.q_noise_rad] * 2)
+            out_b, ref = _forward(model, cfg, train, idx, noise, tip_noise)
+            loss_nll = nll(out_b.mixture, model.bc.action_norm.normalize(_targets(cfg, train, idx, ref)))
             loss_p = F.binary_cross_entropy_with_logits(out_b.progress_logit, train.progress[idx])
             loss = loss_nll + o.progress_weight * loss_p
             opt.zero_grad(set_to_none=True)
@@ -317,7 +405,8 @@ def train_bc(
     max_steps = math.ceil(cfg.model.max_steps_factor * max(train.lengths))
     demos = {"path": cfg.data.demos, "train": train_names, "valid": valid_names}
     meta = {"history": history, "final": final, "bc_seconds": seconds, "representation": representation_source}
-    config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, default_xy.tolist(), demos, meta)
+    config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, defaults.xy.tolist(), demos, meta,
+                             default_anchor_m=defaults.anchor.tolist(), default_rim_gap_m=defaults.rim_gap)
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

@@ -100,8 +100,11 @@ class BCModelConfig(_Strict):
     hidden: tuple[int, ...] = Field(default=(512, 512), min_length=1, description="MLP widths")
     modes: int = Field(default=5, ge=1, le=64, description="Gaussian mixture components (robomimic: 5)")
     min_std: float = Field(default=1e-4, gt=0.0, description="std floor, in normalised action units (robomimic)")
-    action: Literal["delta", "absolute"] = Field(
-        default="absolute", description="absolute: the mixture is over the next target; delta: over (target - q)"
+    action: Literal["delta", "absolute", "anchored"] = Field(
+        default="absolute",
+        description="absolute: the mixture is over the next joint target; delta: over (target - q); anchored: over "
+        "the spoon tip's next pose (x, y, z, pitch, yaw) relative to the scoop point measured by the RGB-D "
+        "environment camera, turned into joint targets by IK",
     )
     time_input: bool = Field(default=True, description="feed the time since the scoop's first step")
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
@@ -122,6 +125,9 @@ class BCOptimConfig(_Strict):
     )
     q_noise_rad: float = Field(
         default=0.02, ge=0.0, description="std of noise on the joint inputs; the target stays the demonstrated one"
+    )
+    tip_noise_m: float = Field(
+        default=0.003, ge=0.0, description="anchored: std of noise on the tip-position inputs (angles get q_noise_rad)"
     )
     progress_weight: float = Field(default=1.0, ge=0.0)
     eval_every: int = Field(default=25, ge=1, description="epochs between validation passes")

@@ -7,11 +7,15 @@ H x W the render size::
     data                        attrs: total (samples over all demos), env_args (JSON string),
                                        date (ISO 8601), repository_version, layout_version
       demo_N                    attrs: num_samples, food, property, bowl, fill_fraction, seed,
-                                       scoop_index, outcome, success, scooped_count, policy
+                                       scoop_index, outcome, success, scooped_count, policy,
+                                       env_camera_intrinsics (9,), env_camera_pose (16,): the environment
+                                       camera's calibration (types.CameraModel, row-major)
         obs/eye_in_hand_rgb     (T, H, W, 3) uint8   wrist camera, latest frame
         obs/env_rgb             (T, H, W, 3) uint8   environment camera
         obs/joint_pos           (T, 6) float64 [rad]
         obs/joint_vel           (T, 6) float64 [rad/s]
+        obs/env_depth           (T, H, W) float16 [m] environment camera depth (along its optical axis)
+        obs/tip_pose            (T, 5) float64       spoon tip at joint_pos: x, y, z [m] (base frame), pitch, yaw [rad]
         obs/eye_in_hand_food_mask (T, H, W) bool     ground-truth target-food mask, wrist camera
         obs/env_food_mask       (T, H, W) bool       same, environment camera
         obs/scoop_point         (T, 2) float32       (x, y) on env_food_mask, normalised to (0, 1); NaN if invalid
@@ -19,6 +23,7 @@ H x W the render size::
         obs/fullness            (T,) float32         bowl fullness in [0, 1]
         obs/t                   (T,) float64 [s]     observation time (simulated)
         actions                 (T, 6) float64 [rad] the next joint target the policy returned
+        tip_targets             (T, 5) float64       the spoon tip at that target, as obs/tip_pose
         rewards                 (T,) float64         1 on the last step of a successful scoop, else 0
         dones                   (T,) uint8           1 on the last step
         phase                   (T,) bytes           the policy's phase name per step
@@ -54,8 +59,9 @@ __all__ = [
     "demo_name",
 ]
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2  # 2: the environment camera's depth and calibration, the tip poses
 ACTION_DIM = 6
+TIP_DIM = 5
 
 
 @dataclass(frozen=True)
@@ -71,7 +77,9 @@ class KeySpec:
 OBS_KEYS: dict[str, KeySpec] = {
     "eye_in_hand_rgb": KeySpec(np.uint8, ("H", "W", 3), ""),
     "env_rgb": KeySpec(np.uint8, ("H", "W", 3), ""),
+    "env_depth": KeySpec(np.float16, ("H", "W"), "m"),
     "joint_pos": KeySpec(np.float64, (ACTION_DIM,), "rad"),
+    "tip_pose": KeySpec(np.float64, (TIP_DIM,), "m, rad"),
     "joint_vel": KeySpec(np.float64, (ACTION_DIM,), "rad/s"),
     "eye_in_hand_food_mask": KeySpec(np.bool_, ("H", "W"), ""),
     "env_food_mask": KeySpec(np.bool_, ("H", "W"), ""),
@@ -82,6 +90,7 @@ OBS_KEYS: dict[str, KeySpec] = {
 }
 DEMO_KEYS: dict[str, KeySpec] = {
     "actions": KeySpec(np.float64, (ACTION_DIM,), "rad"),
+    "tip_targets": KeySpec(np.float64, (TIP_DIM,), "m, rad"),
     "rewards": KeySpec(np.float64, (), ""),
     "dones": KeySpec(np.uint8, (), ""),
     "phase": KeySpec(np.bytes_, (), ""),
@@ -99,6 +108,8 @@ DEMO_ATTRS = (
     "success",
     "scooped_count",
     "policy",
+    "env_camera_intrinsics",
+    "env_camera_pose",
 )
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 
@@ -128,6 +139,7 @@ class Demo:
     name: str
     obs: dict[str, NDArray[Any]]
     actions: NDArray[np.float64]
+    tip_targets: NDArray[np.float64]
     rewards: NDArray[np.float64]
     dones: NDArray[np.uint8]
     phase: tuple[str, ...]
@@ -188,6 +200,13 @@ class DemoFile:
         for a in DATA_ATTRS:
             if a not in data.attrs:
                 raise self._fail(f"group 'data' lacks attribute {a!r}")
+        version = int(data.attrs["layout_version"])
+        if version != LAYOUT_VERSION:
+            raise DemoFormatError(
+                f"{self.path}: written with layout version {version}; this version reads layout {LAYOUT_VERSION} "
+                "(it adds the environment camera's depth and calibration and the tip poses): record the demos "
+                "again with imrl-record"
+            )
         try:
             self.env_args: dict[str, Any] = json.loads(_plain(data.attrs["env_args"]))
         except (json.JSONDecodeError, TypeError) as err:
@@ -285,6 +304,7 @@ class DemoFile:
             name=name,
             obs={k: g["obs"][k][()] for k in keys},
             actions=g["actions"][()],
+            tip_targets=g["tip_targets"][()],
             rewards=g["rewards"][()],
             dones=g["dones"][()],
             phase=tuple(p.decode() for p in g["phase"][()]),

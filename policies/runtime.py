@@ -7,6 +7,12 @@ eye-in-hand frame and the environment frame, in one batch of two). The action is
 mixture's most likely mode, or a seeded sample (``sample=True``). It says done when the predicted
 progress reaches the configured threshold, or at the latest after ``max_steps`` steps.
 
+An anchored policy (``bc.model.action: anchored``) also measures, once per scoop, the scoop anchor:
+the scoop point in metres from the environment camera's depth and calibration
+(``policies.scene_anchor``), and outputs the spoon tip's next pose (x, y, z, pitch, yaw) as the
+anchor plus the mixture's offset; the caller turns it into a joint target by IK
+(``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too.
+
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
 the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
 executor's policy loop, never in the servo loop.
@@ -24,12 +30,13 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from policies.bc import PolicyModel, policy_model_from, target_from_action
+from policies.bc import ANCHORED, TIP_DIM, PolicyModel, policy_model_from, target_from_action
 from policies.checkpoint import CheckpointError, load_model_state, read_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import resize, to_float
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.representation import RepresentationModel
+from policies.scene_anchor import ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
@@ -84,12 +91,15 @@ def load_policy_model(folder: str | Path) -> tuple[PolicyModel, dict[str, Any]]:
 
 @dataclass(frozen=True)
 class RuntimeAction:
-    """One step's output: q_target (6,) [rad]; progress in [0, 1]; done: the scoop is finished."""
+    """One step's output: q_target (6,) [rad] (a joint-target policy) or tip_target (5,) (x, y, z
+    [m], pitch, yaw [rad]: an anchored policy; the other is None); progress in [0, 1]; done: the
+    scoop is finished."""
 
-    q_target: NDArray[np.float64]
+    q_target: NDArray[np.float64] | None
     progress: float
     done: bool
     step: int
+    tip_target: NDArray[np.float64] | None = None
 
 
 class BCRuntime:
@@ -113,6 +123,12 @@ class BCRuntime:
         self.max_steps = int(cfg["max_steps"])
         self.default_xy = (float(cfg["default_scoop_xy"][0]), float(cfg["default_scoop_xy"][1]))
         self.train_demos: list[str] = list(cfg.get("demos", {}).get("train", []))
+        self.anchored = self.bc_cfg.model.action == ANCHORED
+        self.default_anchor = ScoopAnchor(
+            point_m=np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64),
+            rim_gap_m=float(cfg.get("default_rim_gap_m", 0.0)),
+            xy=self.default_xy,
+        )
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
         self._gen = torch.Generator()
@@ -123,6 +139,8 @@ class BCRuntime:
         self._wrist: deque[torch.Tensor] = deque(maxlen=self.k)
         self._q: deque[NDArray[np.float64]] = deque(maxlen=self.k)
         self._xy: tuple[float, float] | None = None
+        self._anchor: ScoopAnchor | None = None
+        self._tip: deque[NDArray[np.float64]] = deque(maxlen=self.k)
         self.scoop_point_found: bool | None = None
         self._t0: float | None = None
         self._step = 0
@@ -136,13 +154,44 @@ class BCRuntime:
             self._xy = xy if xy is not None else self.default_xy  # no food seen: the demos' mean point
         return self._xy
 
+    def _scoop_anchor(
+        self, env_rgb: NDArray[np.uint8], depth: NDArray[np.float32] | None, camera: tuple[Any, Any] | None
+    ) -> ScoopAnchor:
+        if self._anchor is None:
+            K, T = camera if camera is not None else (None, None)
+            found = scoop_anchor(env_rgb, depth, K, T, self.segmenter)  # AnchorError without depth
+            self.scoop_point_found = found is not None
+            self._anchor = found if found is not None else self.default_anchor
+            self._xy = self._anchor.xy
+        return self._anchor
+
     def act(
-        self, wrist_rgb: NDArray[np.uint8], env_rgb: NDArray[np.uint8], q: NDArray[np.float64], t: float
+        self,
+        wrist_rgb: NDArray[np.uint8],
+        env_rgb: NDArray[np.uint8],
+        q: NDArray[np.float64],
+        t: float,
+        *,
+        env_depth: NDArray[np.float32] | None = None,
+        env_camera: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+        tip: NDArray[np.float64] | None = None,
     ) -> RuntimeAction:
-        """wrist_rgb, env_rgb: (H, W, 3) uint8 RGB; q: joint positions (6,) [rad]; t: time [s]."""
+        """wrist_rgb, env_rgb: (H, W, 3) uint8 RGB; q: joint positions (6,) [rad]; t: time [s].
+        An anchored policy also needs env_depth (H, W) [m], env_camera (K (3, 3), T_base_cam (4, 4))
+        and tip, the spoon tip's pose at q (5,) (x, y, z [m], pitch, yaw [rad])."""
         q = np.asarray(q, dtype=np.float64)
         if q.shape != (6,) or not np.isfinite(q).all():
             raise ValueError(f"q must be 6 finite joint positions [rad], got {q!r}")
+        extra = None
+        if self.anchored:
+            tip_a = np.asarray(tip if tip is not None else [], dtype=np.float64)
+            if tip_a.shape != (TIP_DIM,) or not np.isfinite(tip_a).all():
+                raise ValueError(f"an anchored policy needs the tip pose (x, y, z, pitch, yaw) at q, got {tip!r}")
+            anchor = self._scoop_anchor(env_rgb, env_depth, env_camera)
+            ref = np.array([*anchor.point_m, 0.0, 0.0])
+            self._tip.append(tip_a - ref)
+            tips = [self._tip[0]] * (self.k - len(self._tip)) + list(self._tip)
+            extra = torch.tensor([[*np.concatenate(tips), anchor.rim_gap_m]], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)
         if self._t0 is None:
             self._t0 = t
@@ -155,13 +204,16 @@ class BCRuntime:
             wrist = torch.stack([self._wrist[0]] * pad + list(self._wrist))[None]
             q_hist = torch.as_tensor(np.stack([self._q[0]] * pad + list(self._q)), dtype=torch.float32)[None]
             out = m.bc(wrist, f[1:2], torch.tensor([xy], dtype=torch.float32), q_hist,
-                       torch.tensor([t - self._t0], dtype=torch.float32))
+                       torch.tensor([t - self._t0], dtype=torch.float32), extra)
             a_n = out.mixture.sample(self._gen) if self.sample else out.mixture.mode()
             a = m.bc.action_norm.denormalize(a_n)[0].double().numpy()
             progress = float(torch.sigmoid(out.progress_logit[0]))
-        target = target_from_action(a, q, self.bc_cfg.model.action)
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
+        if self.anchored:
+            tip_target = target_from_action(a, ref, ANCHORED)
+            return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
+        target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
 
 
@@ -176,23 +228,23 @@ def load_runtime(folder: str | Path = BUNDLED_POLICY, *, sample: bool = False, s
     return BCRuntime(model, doc, sample=sample, seed=seed)
 
 
-def act_latency(runtime: BCRuntime, frames: list[tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]]],
-                repeats: int) -> dict[str, float]:
-    """Wall time of ``act`` [ms] over ``repeats`` scoops of ``frames`` (wrist, env, q) each: p50/p90/p99
-    of the steps after a scoop's first, and the first steps' median (it also segments the env frame)."""
-    steps: list[float] = []
+def act_latency(runtime: BCRuntime, steps: list[dict[str, Any]], repeats: int) -> dict[str, float]:
+    """Wall time of ``act`` [ms] over ``repeats`` scoops of ``steps`` (each the keyword arguments of
+    one ``act`` but the time): p50/p90/p99 of the steps after a scoop's first, and the first steps'
+    median (it also segments the env frame, and an anchored policy measures its anchor)."""
+    times: list[float] = []
     firsts: list[float] = []
     for _ in range(repeats):
         runtime.reset()
-        for i, (w, e, q) in enumerate(frames):
+        for i, kw in enumerate(steps):
             t0 = time.perf_counter()
-            runtime.act(w, e, q, 0.1 * i)
-            (firsts if i == 0 else steps).append((time.perf_counter() - t0) * 1e3)
-    a = np.array(steps)
+            runtime.act(t=0.1 * i, **kw)
+            (firsts if i == 0 else times).append((time.perf_counter() - t0) * 1e3)
+    a = np.array(times)
     return {
         "p50_ms": float(np.percentile(a, 50)),
         "p90_ms": float(np.percentile(a, 90)),
         "p99_ms": float(np.percentile(a, 99)),
         "first_step_p50_ms": float(np.median(firsts)),
-        "steps": len(steps),
+        "steps": len(times),
     }

@@ -1,7 +1,9 @@
 # The labelled food-image set: stands in for the paper's labelled internet photos of food.
-# 11 foods x 4 bowls x 4 fills = 176 scenes, 6 views each = 1,056 images at 128 px (about 3 min here).
-foods: []                    # empty: every food in configs/foods/
-bowls: []                    # empty: every bowl in configs/bowls/
+# 8 foods x 4 bowls x 4 fills = 128 scenes, 6 views each = 768 images at 128 px (about 3 min here).
+# Never the eval's unseen bowls or foods (configs/eval/default.yaml: unseen): the zero-shot numbers
+# are only zero-shot if no stage of training saw them (tests/unit/test_eval_config.py checks it).
+foods: [black_beans, cereal, green_beans, jello, soup, water, yellow_beans, yogurt]
+bowls: [white_circular, red_circular, green_square, grey_circular]  # the last three: training only
 fill_fractions: [0.2, 0.4, 0.6, 0.8]
 views_per_scene: 6
 size_px: 128

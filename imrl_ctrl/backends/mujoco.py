@@ -21,10 +21,10 @@ from numpy.typing import NDArray
 
 from imrl_ctrl.backends.base import BackendError
 from imrl_ctrl.camera import FrameHistory
-from imrl_ctrl.sim.cameras import CAMERAS, Cameras
+from imrl_ctrl.sim.cameras import CAMERAS, Cameras, camera_model
 from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.sim.scene import SceneSpec, World
-from imrl_ctrl.types import JOINT_NAMES, BackendInfo, Observation, RobotState, Setpoint, frozen_array
+from imrl_ctrl.types import JOINT_NAMES, BackendInfo, CameraModel, Observation, RobotState, Setpoint, frozen_array
 
 
 class MujocoBackend:
@@ -114,6 +114,7 @@ class SimObserver:
         self._local = threading.local()
         self._q_hist: list[NDArray[np.float64]] = []
         self._frames = FrameHistory(k)
+        self._env_camera: CameraModel | None = None
 
     def reset(self) -> None:
         self._q_hist.clear()
@@ -156,12 +157,16 @@ class SimObserver:
         q_hist = np.stack([self._q_hist[0]] * (self.k - len(self._q_hist)) + self._q_hist)
         frames = None
         masks = None
-        if self.frames:
+        if self.frames:  # both cameras' colour, the environment camera's depth, and its calibration
+            d, cams = self._pose(snap), self._cameras()
+            imgs = {c: cams.render(d, c) for c in CAMERAS}
             if self.masks:
-                imgs, masks = self.render_with_masks(snap)
-            else:
-                imgs = self.render(snap)
-            frames = self._frames.push(imgs["wrist_cam"], imgs["env_cam"], snap.t)
+                ids = w.food_geom_ids(snap.active)
+                masks = {c: cams.render_mask(d, c, ids) for c in CAMERAS}
+            if self._env_camera is None:  # fixed to the world: calibrated once
+                self._env_camera = camera_model(w.model, d, "env_cam", self.size)
+            frames = self._frames.push(imgs["wrist_cam"], imgs["env_cam"], snap.t,
+                                       env_depth=cams.render_depth(d, "env_cam"), env_camera=self._env_camera)
         pos = snap.qpos[w.particle_qpos_index].reshape(-1, 3)[snap.active]
         priv = SimPrivileged(
             t=snap.t,

@@ -18,31 +18,26 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from imrl_ctrl.config import ConfigError, load_bowl, load_food, load_robot, load_run
 from imrl_ctrl.policy_factory import LearnedPolicy, make_policy
 from imrl_ctrl.types import JointTarget, Observation
 
-Frame = tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.float64]]
-
 
 class _Capture:
-    """Wraps a LearnedPolicy and keeps (wrist, env, q) of every step."""
+    """Wraps a LearnedPolicy and keeps what its runtime got at every step."""
 
     def __init__(self, inner: LearnedPolicy) -> None:
         self.inner = inner
         self.name = inner.name
         self.needs_frames = True
-        self.frames: list[Frame] = []
+        self.frames: list[dict[str, Any]] = []
 
     def reset(self, *, seed: int | None = None) -> None:
         self.inner.reset(seed=seed)
 
     def act(self, obs: Observation) -> JointTarget | None:
         if obs.frames is not None:
-            self.frames.append((obs.frames.wrist[-1].copy(), obs.frames.env.copy(), np.array(obs.q)))
+            self.frames.append(self.inner.runtime_inputs(obs))
         return self.inner.act(obs)
 
 

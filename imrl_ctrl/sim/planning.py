@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_DISH, T_TOOL0_TIP
+from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_DISH, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
 
 GRID_M = 0.002  # food mask cell size [m]
 
@@ -108,6 +108,26 @@ def tip_pose(p: NDArray[np.float64], u: NDArray[np.float64], pitch_rad: float) -
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x_ax, y_ax, z_ax, p
     return T
+
+
+def tip_params(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The spoon tip's pose at joint positions q (6,) [rad] as (x, y, z [m], pitch, yaw [rad]): the
+    tip's position in the base frame, the dish's pitch (tip down > 0) and heading; ``tip_pose``'s
+    inverse (a dish kept without roll, as every plan here keeps it)."""
+    T = fk_tool0(np.asarray(q, dtype=np.float64)) @ T_TOOL0_TIP
+    fwd = T[:3, 2]
+    return np.array([*T[:3, 3], np.arcsin(np.clip(-fwd[2], -1.0, 1.0)), np.arctan2(fwd[1], fwd[0])])
+
+
+def joints_for_tip(
+    params: NDArray[np.float64], q_near: NDArray[np.float64], max_step_rad: float
+) -> NDArray[np.float64]:
+    """Joint positions (6,) [rad] that put the tip at ``params`` (x, y, z, pitch, yaw), on the arm
+    branch of ``q_near``; raises IKError when out of reach or only on another branch."""
+    p = np.asarray(params, dtype=np.float64)
+    if p.shape != (5,) or not np.isfinite(p).all():
+        raise IKError(f"a tip pose is 5 finite numbers (x, y, z, pitch, yaw), got {p!r}")
+    return ik_closest(tip_pose(p[:3], heading(float(p[4])), float(p[3])), T_TOOL0_TIP, q_near, max_step_rad)
 
 
 def food_grid(

@@ -1,9 +1,12 @@
 """The emulator's camera frames on a local port (default 30040), and the client that grabs them.
 
 Wire format (TCP, one request and one reply at a time on a connection):
-- request: a camera name and a newline, ``wrist_cam\\n`` or ``env_cam\\n``;
+- request: a camera name and a newline, ``wrist_cam\\n`` or ``env_cam\\n``; with ``:rgbd`` after
+  the name (``env_cam:rgbd\\n``), the camera as an RGB-D camera with its calibration;
 - reply: a header ``>4sdHHI`` (magic, robot time [s], height, width, payload bytes), then the
-  payload: ``IMRF`` and H*W*3 bytes of RGB, or ``IMRE`` and a UTF-8 error message.
+  payload: ``IMRF`` and H*W*3 bytes of RGB; ``IMRD`` and the RGB, H*W float32 depth [m] along the
+  optical axis, and 25 float64: K (3, 3) and T_base_cam (4, 4), row-major (``types.CameraModel``);
+  or ``IMRE`` and a UTF-8 error message.
 
 A frame is rendered when it is asked for, from a copy of the world's joint positions taken under
 the controller's lock, in a renderer process per camera (the scene rebuilt there from its spec):
@@ -28,12 +31,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl.camera import CameraError, CameraFrame
-from imrl_ctrl.sim.cameras import CAMERAS, Cameras, RenderError
+from imrl_ctrl.sim.cameras import CAMERAS, Cameras, RenderError, camera_model
 from imrl_ctrl.sim.scene import SceneSpec, World
+from imrl_ctrl.types import CameraModel, frozen_array
 
 CAMERA_PORT = 30040
 HEADER = struct.Struct(">4sdHHI")
-MAGIC_FRAME, MAGIC_ERROR = b"IMRF", b"IMRE"
+MAGIC_FRAME, MAGIC_RGBD, MAGIC_ERROR = b"IMRF", b"IMRD", b"IMRE"
+RGBD_SUFFIX = ":rgbd"
+CALIBRATION_FLOATS = 25  # K (9) and T_base_cam (16)
 
 
 def _recv_exact(sock: socket.socket, n: int) -> bytes:
@@ -63,7 +69,7 @@ def _render_main(spec: SceneSpec, camera: str, size: int, conn: Connection) -> N
             return
         if msg is None:
             return
-        qpos, active = msg
+        qpos, active, depth = msg
         gone = world.active & ~active
         if gone.any():
             world.remove_particles(gone)  # eaten in the emulator: hidden here too
@@ -71,7 +77,17 @@ def _render_main(spec: SceneSpec, camera: str, size: int, conn: Connection) -> N
         mujoco.mj_kinematics(m, data)
         mujoco.mj_comPos(m, data)
         mujoco.mj_camlight(m, data)
-        conn.send_bytes(cams.render(data, camera).tobytes())
+        rgb = cams.render(data, camera).tobytes()
+        if depth:
+            cal = camera_model(m, data, camera, size)
+            calib = np.concatenate([np.ravel(cal.K), np.ravel(cal.T_base_cam)]).astype(np.float64)
+            rgb += cams.render_depth(data, camera).astype(np.float32).tobytes() + calib.tobytes()
+        conn.send_bytes(rgb)
+
+
+def payload_bytes(h: int, w: int, depth: bool) -> int:
+    """Bytes of a frame's payload: RGB, plus float32 depth and the calibration for an RGB-D frame."""
+    return h * w * 3 + ((h * w * 4 + CALIBRATION_FLOATS * 8) if depth else 0)
 
 
 class _Renderer:
@@ -89,16 +105,17 @@ class _Renderer:
         child.close()
         self.lock = threading.Lock()
 
-    def render(self, qpos: NDArray[np.float64], active: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    def render(self, qpos: NDArray[np.float64], active: NDArray[np.bool_], depth: bool = False) -> bytes:
+        """The frame's payload: RGB, and with ``depth`` the depth and calibration (module docstring)."""
         with self.lock:
             try:
-                self.conn.send((qpos, active))
+                self.conn.send((qpos, active, depth))
                 raw = self.conn.recv_bytes()
             except (EOFError, OSError) as err:
                 raise RenderError(f"the renderer process ended (exit code {self.proc.exitcode}): {err}") from None
-        if len(raw) != self.size * self.size * 3:  # its error message, pickled
+        if len(raw) != payload_bytes(self.size, self.size, depth):  # its error message, pickled
             raise RenderError(pickle.loads(raw))
-        return np.frombuffer(raw, dtype=np.uint8).reshape(self.size, self.size, 3)
+        return raw
 
     def close(self) -> None:
         with contextlib.suppress(OSError, EOFError):
@@ -133,6 +150,8 @@ class FrameServer:
     def handle(self, sock: socket.socket) -> None:
         for raw in sock.makefile("rb"):
             name = raw.decode(errors="replace").strip()
+            depth = name.endswith(RGBD_SUFFIX)
+            name = name.removesuffix(RGBD_SUFFIX)
             if name not in CAMERAS:
                 self._send_error(sock, f"unknown camera {name!r} (this scene has {', '.join(CAMERAS)})")
                 continue
@@ -141,14 +160,14 @@ class FrameServer:
                 qpos, active, t = self.world.data.qpos.copy(), self.world.active.copy(), float(self.clock())
             t0 = time.perf_counter()
             try:
-                rgb = renderer.render(qpos, active)
+                payload = renderer.render(qpos, active, depth)
             except RenderError as err:
                 self._send_error(sock, str(err))
                 return
             self.render_s += time.perf_counter() - t0
             self.served += 1
-            h, w = rgb.shape[:2]
-            sock.sendall(HEADER.pack(MAGIC_FRAME, t, h, w, rgb.nbytes) + rgb.tobytes())
+            magic = MAGIC_RGBD if depth else MAGIC_FRAME
+            sock.sendall(HEADER.pack(magic, t, self.size, self.size, len(payload)) + payload)
 
     def close(self) -> None:
         for r in self._renderers.values():
@@ -159,13 +178,20 @@ class UrsimCamera:
     """A ``Camera`` reading one of an ``imrl-ursim``'s cameras over its frame port."""
 
     def __init__(
-        self, host: str, camera: str, port: int = CAMERA_PORT, timeout_s: float = 1.0, first_timeout_s: float = 30.0
+        self,
+        host: str,
+        camera: str,
+        port: int = CAMERA_PORT,
+        timeout_s: float = 1.0,
+        first_timeout_s: float = 30.0,
+        *,
+        depth: bool = False,
     ) -> None:
         """``timeout_s``: for one frame; ``first_timeout_s`` for the first (it starts the emulator's
-        renderer process: seconds)."""
+        renderer process: seconds). ``depth``: an RGB-D camera (its frames carry depth and calibration)."""
         if camera not in CAMERAS:
             raise CameraError(f"unknown camera {camera!r}: imrl-ursim serves {', '.join(CAMERAS)}")
-        self.name, self.host, self.port = camera, host, port
+        self.name, self.host, self.port, self.depth = camera, host, port, depth
         self.robot_t = float("nan")  # the emulator's time [s] of the last frame
         try:
             self.sock = socket.create_connection((host, port), timeout=first_timeout_s)
@@ -180,19 +206,24 @@ class UrsimCamera:
     def grab(self) -> CameraFrame:
         t_host = time.monotonic()
         try:
-            self.sock.sendall((self.name + "\n").encode())
+            self.sock.sendall((self.name + (RGBD_SUFFIX if self.depth else "") + "\n").encode())
             magic, t, h, w, n = HEADER.unpack(_recv_exact(self.sock, HEADER.size))
             payload = _recv_exact(self.sock, n)
         except OSError as err:  # timeouts and closed connections
             raise CameraError(f"the {self.name} camera at {self.host}:{self.port} stopped answering ({err})") from None
         if magic == MAGIC_ERROR:
             raise CameraError(f"the {self.name} camera at {self.host}:{self.port}: {payload.decode(errors='replace')}")
-        if magic != MAGIC_FRAME or n != h * w * 3:
+        if magic != (MAGIC_RGBD if self.depth else MAGIC_FRAME) or n != payload_bytes(h, w, self.depth):
             raise CameraError(f"the {self.name} camera at {self.host}:{self.port} sent a malformed frame")
         self.robot_t = t
         self.sock.settimeout(self.timeout_s)  # the renderer runs: from now on a frame is quick
-        rgb = np.frombuffer(payload, dtype=np.uint8).reshape(h, w, 3)
-        return CameraFrame(t_host, rgb)
+        rgb = np.frombuffer(payload, dtype=np.uint8, count=h * w * 3).reshape(h, w, 3)
+        if not self.depth:
+            return CameraFrame(t_host, rgb)
+        depth = np.frombuffer(payload, dtype=np.float32, count=h * w, offset=h * w * 3).reshape(h, w)
+        cal = np.frombuffer(payload, dtype=np.float64, count=CALIBRATION_FLOATS, offset=h * w * 7)
+        camera = CameraModel(K=frozen_array(cal[:9].reshape(3, 3)), T_base_cam=frozen_array(cal[9:].reshape(4, 4)))
+        return CameraFrame(t_host, rgb, depth=depth, camera=camera)
 
     def close(self) -> None:
         self.sock.close()

@@ -14,7 +14,7 @@ import pytest
 
 from imrl_ctrl.camera import CameraError
 from imrl_ctrl.config import load_bowl, load_food, load_run
-from imrl_ctrl.sim.cameras import Cameras
+from imrl_ctrl.sim.cameras import Cameras, camera_model
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.ursim.client import Ursim, UrsimJudge, loopback_address
 from imrl_ctrl.ursim.frames import CAMERA_PORT, HEADER, MAGIC_ERROR, UrsimCamera
@@ -32,6 +32,9 @@ def test_the_emulators_frames_are_its_scene_rendered_at_its_state() -> None:
     with Ursim(loopback_address(), "--initial-q", *map(str, HOME)) as u:
         cams = {c: UrsimCamera(u.bind, c) for c in ("wrist_cam", "env_cam")}
         frames = {c: cam.grab() for c, cam in cams.items()}
+        rgbd_cam = UrsimCamera(u.bind, "env_cam", depth=True)
+        rgbd = rgbd_cam.grab()
+        rgbd_cam.close()
         with u.control() as ctl:
             q = np.array(ctl.call("state")["q"])
         # an unknown camera: the server says so, and the connection still serves
@@ -56,6 +59,14 @@ def test_the_emulators_frames_are_its_scene_rendered_at_its_state() -> None:
         mine = local.render(world.data, c).astype(np.int16)
         assert np.abs(frame.rgb.astype(np.int16) - mine).mean() < 1.0, c  # the same scene, the same pose
         assert frame.rgb.std() > 5.0, "an image, not a blank frame"
+        assert frame.depth is None and frame.camera is None, "a colour camera unless RGB-D was asked for"
+    # the RGB-D environment camera: the same colour, the scene's depth, and the camera's calibration
+    assert rgbd.depth is not None and rgbd.camera is not None
+    assert np.abs(rgbd.rgb.astype(np.int16) - frames["env_cam"].rgb.astype(np.int16)).mean() < 1.0
+    np.testing.assert_allclose(rgbd.depth, local.render_depth(world.data, "env_cam"), atol=1e-4)
+    mine_cam = camera_model(world.model, world.data, "env_cam", rc.sim.render_size_px)
+    np.testing.assert_allclose(rgbd.camera.K, mine_cam.K)
+    np.testing.assert_allclose(rgbd.camera.T_base_cam, mine_cam.T_base_cam, atol=1e-9)
     local.close()
 
 

@@ -185,3 +185,46 @@ def test_z_dropout_acts_in_training_only() -> None:
     m.bc.train()
     torch.manual_seed(1)
     assert not torch.allclose(m.bc(*args).mixture.means, a)
+
+
+def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_targets(tmp_path: Path) -> None:
+    """The anchored runtime's tip pose is the anchor (measured from depth) plus the mixture's offset,
+    and the adapter's joint target puts the tip there (FK of the IK)."""
+    from imrl_ctrl.sim.planning import tip_params
+    from imrl_ctrl.types import CameraModel
+
+    bc = BCTrainConfig.model_validate({"model": {"action": "anchored"}})
+    m = _model(bc)
+    assert m.bc.act_mean.shape == (5,) and m.bc.x_mean.shape == (bc.model.frames * 5 + 1,)
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    tip0 = tip_params(q0)
+    with torch.no_grad():  # offsets that keep the tip near where it is: a pose the arm reaches
+        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, tip0[2], tip0[3], tip0[4]], dtype=torch.float32))
+        m.bc.act_std.fill_(1e-3)
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
+    policy, _ = make_policy(str(folder), 10.0, 0)
+    assert isinstance(policy, LearnedPolicy)
+    # a camera 0.5 m above (x, y) of the tip looking down; the "food" (all of the image) at z 0
+    K = np.array([[40.0, 0.0, 24.0], [0.0, 40.0, 24.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [tip0[0], tip0[1], 0.5]
+    img = np.full((48, 48, 3), 200, dtype=np.uint8)
+    frames = Frames(wrist=frozen_array(img[None], dtype=np.uint8), env=frozen_array(img, dtype=np.uint8),
+                    t=frozen_array([1.0]), env_depth=np.full((48, 48), 0.5, dtype=np.float32),
+                    env_camera=CameraModel(K=K, T_base_cam=T))
+    obs = Observation(t=1.0, q=frozen_array(q0), dq=frozen_array(np.zeros(6)), q_history=frozen_array(q0[None]),
+                      frames=frames)
+    policy.reset(seed=0)
+    target = policy.act(obs)
+    assert target is not None
+    anchor = policy.runtime._anchor
+    assert anchor is not None
+    reached = tip_params(np.asarray(target.q))
+    expected = np.array([*anchor.point_m, 0.0, 0.0]) + m.bc.act_mean.double().numpy()
+    np.testing.assert_allclose(reached, expected, atol=0.02)  # within the mixture's spread around its mean
+    no_depth = Frames(wrist=frames.wrist, env=frames.env, t=frames.t)
+    policy.reset(seed=0)
+    with pytest.raises(ValueError, match="depth"):
+        policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history, frames=no_depth))

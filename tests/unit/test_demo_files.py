@@ -25,8 +25,9 @@ from imrl_ctrl.recording import (
     scoop_point_of,
 )
 from imrl_ctrl.sim.bowls import make_bowl
+from imrl_ctrl.sim.planning import tip_params
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.types import Frames, JointTarget, Observation, frozen_array
+from imrl_ctrl.types import CameraModel, Frames, JointTarget, Observation, frozen_array
 from policies.demos import OBS_KEYS, DemoFile, DemoFormatError
 
 H = W = 16
@@ -40,9 +41,14 @@ def _steps(T: int = 5, food: str = "cereal", done: bool = True) -> DemoSteps:
         t=np.arange(T) * 0.1,
         eye_in_hand_rgb=rng.integers(0, 255, (T, H, W, 3), dtype=np.uint8),
         env_rgb=rng.integers(0, 255, (T, H, W, 3), dtype=np.uint8),
+        env_depth=rng.uniform(0.3, 0.6, (T, H, W)).astype(np.float16),
         joint_pos=rng.normal(size=(T, 6)),
+        tip_pose=rng.normal(size=(T, 5)),
         joint_vel=rng.normal(size=(T, 6)),
         actions=rng.normal(size=(T, 6)),
+        tip_targets=rng.normal(size=(T, 5)),
+        env_camera_intrinsics=np.eye(3).ravel(),
+        env_camera_pose=np.eye(4).ravel(),
         phase=tuple(["approach"] * (T - 1) + ["hold"]),
         eye_in_hand_food_mask=mask,
         env_food_mask=mask.copy(),
@@ -163,6 +169,8 @@ def test_an_interrupted_demo_leaves_the_file_as_before(tmp_path: Path, monkeypat
         (lambda f: f["data/demo_0"].attrs.__delitem__("food"), "'food'"),
         (lambda f: f["data/demo_0"].__delitem__("actions"), "data/demo_0/actions"),
         (lambda f: f["data"].attrs.__setitem__("total", 1), "total"),
+        (lambda f: f["data/demo_0"].__delitem__("tip_targets"), "data/demo_0/tip_targets"),
+        (lambda f: f["data"].attrs.__setitem__("layout_version", 1), "layout version 1"),
     ],
 )
 def test_the_reader_names_what_is_missing(tmp_path: Path, damage, named: str) -> None:  # type: ignore[no-untyped-def]
@@ -234,7 +242,9 @@ def _obs(t: float, masks: bool = True, frames: bool = True) -> Observation:
         food_masks={"wrist_cam": m, "env_cam": m} if masks else None,
     )
     img = np.full((1, H, W, 3), 7, dtype=np.uint8)
-    fr = Frames(wrist=img, env=img[0], t=np.array([t])) if frames else None
+    cam = CameraModel(K=np.eye(3), T_base_cam=np.eye(4))
+    depth = np.full((H, W), 0.5, dtype=np.float32)
+    fr = Frames(wrist=img, env=img[0], t=np.array([t]), env_depth=depth, env_camera=cam) if frames else None
     return Observation(t, np.zeros(6), np.zeros(6), np.zeros((1, 6)), frames=fr, privileged=priv)
 
 
@@ -251,6 +261,9 @@ def test_the_recorder_passes_targets_through_and_stops_at_done() -> None:
     assert (steps.food, steps.property, steps.bowl) == ("jello", "semi_solid", "white_circular")
     assert steps.scoop_point_valid.all() and steps.env_food_mask.shape == (3, H, W)
     assert ((steps.fullness >= 0) & (steps.fullness <= 1)).all()
+    assert steps.env_depth.shape == (3, H, W) and steps.env_camera_pose.shape == (16,)
+    np.testing.assert_allclose(steps.tip_targets, [tip_params(q) for q in steps.actions])  # the tip at each action
+    np.testing.assert_allclose(steps.tip_pose, [tip_params(np.zeros(6))] * 3)
     assert rec.take() is None  # taken
 
 

@@ -386,3 +386,22 @@ def test_ctrl_c_keeps_what_finished_and_exits_130(monkeypatch: pytest.MonkeyPatc
     assert main(argv) == 0
     assert len(Path("out", EPISODES_FILE).read_text().splitlines()) == 3
     shutil.rmtree("out")
+
+
+def test_no_stage_of_training_or_selection_sees_the_evals_unseen_conditions() -> None:
+    """The zero-shot numbers are zero-shot only if the food images, the demos and the validation
+    conditions (what design choices are selected on) hold none of the eval's unseen bowls and foods."""
+    from imrl_ctrl.config import load_food_images, load_record
+
+    unseen = parse_model(EvalConfig, load_yaml(CONFIG_ROOT / "eval" / "default.yaml"), "default").unseen
+    assert unseen is not None
+    held_out = set(unseen.bowls) | set(unseen.foods)
+    images = load_food_images()
+    assert images.bowls and images.foods, "an empty list means every shipped one, the unseen ones too"
+    record = load_record()
+    validation = parse_model(EvalConfig, load_yaml(CONFIG_ROOT / "eval" / "validation.yaml"), "validation")
+    used = {*images.bowls, *images.foods, record.bowl, *record.foods}
+    for group in (validation.seen, validation.unseen):
+        assert group is not None
+        used |= {*group.bowls, *group.foods}
+    assert not used & held_out, f"trained or selected on {sorted(used & held_out)}"

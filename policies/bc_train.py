@@ -82,6 +82,7 @@ class BCData:
     demos: list[str]
     lengths: list[int]
     scoop_point_found: list[bool]
+    radius: list[float]
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -115,6 +116,7 @@ def load_bc_data(
     hist: list[NDArray[np.int64]] = []
     lengths: list[int] = []
     found: list[bool] = []
+    radius: list[float] = []
     offset = 0
     if not names:
         raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
@@ -130,6 +132,7 @@ def load_bc_data(
             T_cam = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
             anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T_cam, segmenter)
             a5 = [*anchor.point_m, 0.0, 0.0] if anchor is not None else [np.nan] * TIP_DIM
+            radius.append(anchor.radius_m if anchor is not None and anchor.radius_m > 0 else np.nan)
             parts["anchor"].append(torch.tensor([a5] * n, dtype=torch.float32))
             parts["rim_gap"].append(torch.full((n,), anchor.rim_gap_m if anchor is not None else np.nan))
             parts["tip"].append(torch.as_tensor(d.obs["tip_pose"], dtype=torch.float32))
@@ -150,7 +153,7 @@ def load_bc_data(
     if torch.isnan(cat["xy"]).all():
         raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
     return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
-                  scoop_point_found=found)
+                  scoop_point_found=found, radius=radius)
 
 
 @dataclass(frozen=True)
@@ -161,11 +164,13 @@ class SceneDefaults:
     xy: torch.Tensor
     anchor: torch.Tensor
     rim_gap: float
+    radius: float = 0.0
 
     @staticmethod
     def of(data: BCData) -> SceneDefaults:
         return SceneDefaults(torch.nanmean(data.xy, dim=0), torch.nan_to_num(torch.nanmean(data.anchor, dim=0)),
-                             float(torch.nan_to_num(torch.nanmean(data.rim_gap))))
+                             float(torch.nan_to_num(torch.nanmean(data.rim_gap))),
+                             float(np.nanmean(data.radius)) if len(data.radius) else 0.0)
 
     def fill(self, data: BCData) -> None:
         data.xy[torch.isnan(data.xy).any(-1)] = self.xy
@@ -301,10 +306,12 @@ def save_policy(
     *,
     default_anchor_m: list[float] | None = None,
     default_rim_gap_m: float = 0.0,
+    train_radius_m: float = 0.0,
 ) -> dict[str, Any]:
     """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
     ``default_xy``, ``default_anchor_m`` (3,) and ``default_rim_gap_m``: what the runtime uses where
-    its segmenter finds no food (the training demos' means)."""
+    its segmenter finds no food (the training demos' means); ``train_radius_m``: the demos' bowl
+    radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl)."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -314,6 +321,7 @@ def save_policy(
         "default_scoop_xy": [float(v) for v in default_xy],
         "default_anchor_m": [float(v) for v in (default_anchor_m or [0.0, 0.0, 0.0])[:3]],
         "default_rim_gap_m": float(default_rim_gap_m),
+        "train_radius_m": float(train_radius_m),
         "demos": demos,
     }
     model.eval()
@@ -406,7 +414,8 @@ def train_bc(
     demos = {"path": cfg.data.demos, "train": train_names, "valid": valid_names}
     meta = {"history": history, "final": final, "bc_seconds": seconds, "representation": representation_source}
     config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, defaults.xy.tolist(), demos, meta,
-                             default_anchor_m=defaults.anchor.tolist(), default_rim_gap_m=defaults.rim_gap)
+                             default_anchor_m=defaults.anchor.tolist(), default_rim_gap_m=defaults.rim_gap,
+                             train_radius_m=defaults.radius)
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

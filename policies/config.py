@@ -70,7 +70,11 @@ class DataConfig(_Strict):
 
 
 class OptimConfig(_Strict):
-    epochs: int = Field(default=8, ge=1, le=10_000)
+    epochs: int = Field(
+        default=8, ge=0, le=10_000,
+        description="0: no representation learning (the pretrained encoder, the z heads as initialised): the "
+        "paper's pretrained-feature-extractor baselines",
+    )
     steps_per_epoch: int | None = Field(default=None, ge=1, description="default: one pass over the images")
     properties_per_batch: int = Field(default=4, ge=2, description="P of the P x K batch sampler")
     images_per_property: int = Field(default=8, ge=2, description="K of the P x K batch sampler")

@@ -11,7 +11,10 @@ An anchored policy (``bc.model.action: anchored``) also measures, once per scoop
 the scoop point in metres from the environment camera's depth and calibration
 (``policies.scene_anchor``), and outputs the spoon tip's next pose (x, y, z, pitch, yaw) as the
 anchor plus the mixture's offset; the caller turns it into a joint target by IK
-(``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too.
+(``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too. Two pieces of
+geometry from perception bound what it learned from one bowl: in a bowl smaller than the demos'
+the scoop is scaled down horizontally (``_scale``), and the tip stays ``FLOOR_CLEARANCE_M`` above
+the estimated floor.
 
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
 the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
@@ -39,6 +42,9 @@ from policies.representation import RepresentationModel
 from policies.scene_anchor import ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
+#: an anchored policy's tip never goes lower over the estimated bowl floor than the demonstrations'
+#: lowest planned tip (the expert's drag: floor + 5 mm, + 2-3 mm) [m]
+FLOOR_CLEARANCE_M = 0.007
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
 POLICY_KIND = "imrl-bc-policy"
 #: the policy trained by the default config, shipped in the package (reproduced by the README's command)
@@ -124,6 +130,7 @@ class BCRuntime:
         self.default_xy = (float(cfg["default_scoop_xy"][0]), float(cfg["default_scoop_xy"][1]))
         self.train_demos: list[str] = list(cfg.get("demos", {}).get("train", []))
         self.anchored = self.bc_cfg.model.action == ANCHORED
+        self.train_radius_m = float(cfg.get("train_radius_m", 0.0))
         self.default_anchor = ScoopAnchor(
             point_m=np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64),
             rim_gap_m=float(cfg.get("default_rim_gap_m", 0.0)),
@@ -153,6 +160,15 @@ class BCRuntime:
             self.scoop_point_found = xy is not None
             self._xy = xy if xy is not None else self.default_xy  # no food seen: the demos' mean point
         return self._xy
+
+    def _scale(self, anchor: ScoopAnchor) -> NDArray[np.float64]:
+        """How the demonstrated scoop is scaled in this bowl, per tip dimension: horizontally by the
+        bowl's radius over the demos' where it is smaller (a scoop sized for the demos' bowl would
+        reach a small bowl's walls), never larger; heights and angles as demonstrated."""
+        s = 1.0
+        if anchor.radius_m > 0.0 and self.train_radius_m > 0.0:
+            s = min(1.0, anchor.radius_m / self.train_radius_m)
+        return np.array([s, s, 1.0, 1.0, 1.0])
 
     def _scoop_anchor(
         self, env_rgb: NDArray[np.uint8], depth: NDArray[np.float32] | None, camera: tuple[Any, Any] | None
@@ -189,7 +205,8 @@ class BCRuntime:
                 raise ValueError(f"an anchored policy needs the tip pose (x, y, z, pitch, yaw) at q, got {tip!r}")
             anchor = self._scoop_anchor(env_rgb, env_depth, env_camera)
             ref = np.array([*anchor.point_m, 0.0, 0.0])
-            self._tip.append(tip_a - ref)
+            scale = self._scale(anchor)
+            self._tip.append((tip_a - ref) / scale)
             tips = [self._tip[0]] * (self.k - len(self._tip)) + list(self._tip)
             extra = torch.tensor([[*np.concatenate(tips), anchor.rim_gap_m]], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)
@@ -211,7 +228,8 @@ class BCRuntime:
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         if self.anchored:
-            tip_target = target_from_action(a, ref, ANCHORED)
+            tip_target = target_from_action(a * scale, ref, ANCHORED)
+            tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)

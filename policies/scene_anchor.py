@@ -14,6 +14,15 @@ per scoop, from the first environment frame, with nothing but the camera:
 4. The rim: the bowl's top edge is the highest surface within ``RIM_SEARCH_M`` of the food,
    excluding anything more than ``RIM_MAX_ABOVE_M`` above the food (the spoon waiting above the
    bowl). ``rim_gap_m`` is its height above the anchor: how far the spoon must rise to clear it.
+   The pixels at the rim's height outline the bowl: half their extent, less a typical wall
+   (``WALL_M``), is the bowl's inner radius.
+5. The floor lies under the food, unseen: it is estimated as the table (the lowest surface in
+   view) plus a typical bowl base (``BASE_M``). Where food lies thick above it (``THICK_FOOD_M``,
+   as the expert's search), and where it stands highest (its height averaged over
+   ``TOP_WINDOW_PX``, within ``TOP_BAND_M`` of the top), at least ``ROOM_M`` inside the wall (room
+   for the drag), only there is searched for the scoop point: a partly emptied bowl is scooped
+   where food is left, not in the last scoop's hole nor against its wall. Each rule is dropped,
+   last first, where it leaves no food.
 
 Pure numpy: the runtime and the training data compute it the same way from the same arrays.
 """
@@ -24,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.segmentation import Segmenter
@@ -34,6 +44,13 @@ RIM_MAX_ABOVE_M = 0.07  # ... and at most this high above the anchor (the spoon 
 RIM_PERCENTILE = 98.0  # of the heights there: the rim's top, robust to a stray pixel
 TABLE_PERCENTILE = 5.0  # of every pixel's height: the table the bowl stands on (most of the view)
 FOOD_MAX_HEIGHT_M = 0.12  # food lies in a bowl: a food-coloured pixel higher above the table is not food [m]
+BASE_M = 0.006  # a bowl's floor above the table it stands on (every shipped bowl: 5-7 mm) [m]
+WALL_M = 0.006  # a bowl's wall, between its outline at the rim and its inner radius [m]
+THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop (the expert's rule) [m]
+RIM_BAND_M = 0.004  # pixels within this of the rim's height outline the bowl [m]
+TOP_WINDOW_PX = 9  # the food's height is averaged over this window (about the dish's width at 128 px) [px]
+TOP_BAND_M = 0.004  # the scoop point lies where that average is within this of its highest [m]
+ROOM_M = 0.035  # ... and this far inside the bowl's wall: room for the drag ahead (the expert's 35 mm) [m]
 
 
 class AnchorError(ValueError):
@@ -43,11 +60,15 @@ class AnchorError(ValueError):
 @dataclass(frozen=True)
 class ScoopAnchor:
     """point_m (3,): the scoop point on the food surface, robot base frame [m]; rim_gap_m: the bowl
-    rim's height above it [m]; xy: the scoop pixel in normalised image coordinates."""
+    rim's height above it [m]; xy: the scoop pixel in normalised image coordinates; floor_z_m: the
+    estimated height of the bowl's floor [m]; radius_m: the bowl's estimated inner radius [m]."""
 
     point_m: NDArray[np.float64]
     rim_gap_m: float
     xy: tuple[float, float]
+    floor_z_m: float = 0.0
+    radius_m: float = 0.0
+    centre_m: NDArray[np.float64] | None = None  # (2,) the bowl's centre, base frame [m]
 
 
 def backproject(
@@ -92,15 +113,36 @@ def scoop_anchor(
     table_z = float(np.percentile(pts[valid][:, 2], TABLE_PERCENTILE)) if valid.any() else 0.0
     # not food-coloured things held above the bowl (before the search: the point must be on food)
     food = segmenter.segment(rgb) & valid & (pts[..., 2] <= table_z + FOOD_MAX_HEIGHT_M)
+    if not food.any():
+        return None
+    z = pts[..., 2]
+    # the rim, and the bowl it outlines
+    food_centre = np.median(pts[food][:, :2], axis=0)
+    horiz = np.linalg.norm(pts[..., :2] - food_centre, axis=-1)
+    band = valid & (horiz <= RIM_SEARCH_M) & (z <= float(np.median(z[food])) + RIM_MAX_ABOVE_M)
+    rim_z = float(np.percentile(z[band], RIM_PERCENTILE)) if band.any() else float(np.max(z[food]))
+    rim = band & (np.abs(z - rim_z) <= RIM_BAND_M)
+    centre, radius = food_centre, 0.0
+    if rim.any():
+        lo, hi = np.percentile(pts[rim][:, :2], [1.0, 99.0], axis=0)
+        centre, radius = 0.5 * (lo + hi), max(float(np.mean(hi - lo)) / 2.0 - WALL_M, 0.0)
+    # where to search: thick food, where it stands highest, with room for the scoop inside the wall
+    floor_z = table_z + BASE_M
+    thick = food & (z >= floor_z + THICK_FOOD_M)
+    n = ndimage.uniform_filter(food.astype(np.float64), size=TOP_WINDOW_PX)
+    mean_z = ndimage.uniform_filter(np.where(food, z, 0.0), size=TOP_WINDOW_PX) / np.maximum(n, 1e-9)
+    room = np.linalg.norm(pts[..., :2] - centre, axis=-1) <= radius - ROOM_M if radius > 0.0 else food
+    fits = thick & room if (thick & room).any() else thick
+    top = fits & (mean_z >= float(mean_z[fits].max()) - TOP_BAND_M) if fits.any() else fits
+    for region in (top, thick & room, food & room, thick, food):
+        if region.any():
+            break
     try:
-        sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX)
+        sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX, valid=region)
     except EmptyMaskError:
         return None
     rr, cc = np.ogrid[: food.shape[0], : food.shape[1]]
     near = food & ((rr - sp.row) ** 2 + (cc - sp.col) ** 2 <= ANCHOR_RADIUS_PX**2)
     point = np.median(pts[near if near.any() else food], axis=0)
-    centre = np.median(pts[food][:, :2], axis=0)
-    horiz = np.linalg.norm(pts[..., :2] - centre, axis=-1)
-    band = valid & (horiz <= RIM_SEARCH_M) & (pts[..., 2] <= point[2] + RIM_MAX_ABOVE_M)
-    rim_z = float(np.percentile(pts[band][:, 2], RIM_PERCENTILE)) if band.any() else float(point[2])
-    return ScoopAnchor(point_m=point, rim_gap_m=max(rim_z - float(point[2]), 0.0), xy=(sp.x, sp.y))
+    return ScoopAnchor(point_m=point, rim_gap_m=max(rim_z - float(point[2]), 0.0), xy=(sp.x, sp.y),
+                       floor_z_m=floor_z, radius_m=radius, centre_m=np.asarray(centre, dtype=np.float64))

@@ -247,6 +247,13 @@ def train_representation(
         log("  ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
         write_csv(out / "metrics.csv", history)
         save_checkpoint(ckpt, model, _config_doc(cfg, data), {"epoch": epoch, "history": history}, opt)
+    if o.epochs == 0 and not resume:  # no representation learning: what the pretrained encoder alone gives
+        row = {"epoch": 0, **{f"heldout_{k}": v for k, v in evaluate(model, data, cfg).items()},
+               **evaluate_order(model, data, cfg)}
+        history.append(row)
+        log("no representation learning (optim.epochs 0): " + "  ".join(f"{k} {v:.4g}" for k, v in row.items()))
+        write_csv(out / "metrics.csv", history)
+        save_checkpoint(ckpt, model, _config_doc(cfg, data), {"epoch": -1, "history": history}, opt)
     seconds = time.perf_counter() - t0
     summary = {"epochs": o.epochs, "seconds_this_session": seconds, "final": history[-1] if history else None,
                "history": history, "checkpoint": str(ckpt), "config": cfg.model_dump(mode="json"),

@@ -224,6 +224,15 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     reached = tip_params(np.asarray(target.q))
     expected = np.array([*anchor.point_m, 0.0, 0.0]) + m.bc.act_mean.double().numpy()
     np.testing.assert_allclose(reached, expected, atol=0.02)  # within the mixture's spread around its mean
+    # a demonstrated offset far below the food: the tip stays FLOOR_CLEARANCE_M over the estimated floor
+    from policies.runtime import FLOOR_CLEARANCE_M
+
+    with torch.no_grad():
+        policy.runtime.model.bc.act_mean[2] = -1.0
+    policy.runtime.reset(seed=0)
+    a = policy.runtime.act(t=1.0, **policy.runtime_inputs(obs))
+    assert a.tip_target is not None and a.q_target is None
+    assert a.tip_target[2] == pytest.approx(policy.runtime._anchor.floor_z_m + FLOOR_CLEARANCE_M)
     no_depth = Frames(wrist=frames.wrist, env=frames.env, t=frames.t)
     policy.reset(seed=0)
     with pytest.raises(ValueError, match="depth"):

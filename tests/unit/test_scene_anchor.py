@@ -88,3 +88,16 @@ def test_food_coloured_pixels_held_high_above_the_table_are_not_the_food() -> No
     a = scoop_anchor(np.zeros((SIZE, SIZE, 3), np.uint8), depth, K, T, _MaskSegmenter(mask))
     assert a is not None and a.point_m[2] == pytest.approx(0.03, abs=1e-6), "the anchor stays on the food"
     assert np.hypot(*a.point_m[:2]) < 0.01, "and the scoop point is searched on the food alone"
+
+
+def test_the_bowl_is_outlined_at_the_rim_and_the_floor_is_the_table_plus_a_base() -> None:
+    from policies.scene_anchor import BASE_M, WALL_M
+
+    K, T = _camera(0.5)
+    depth, food = _scene(food_z=0.03, rim_z=0.07)
+    a = scoop_anchor(np.zeros((SIZE, SIZE, 3), np.uint8), depth, K, T, _MaskSegmenter(food))
+    assert a is not None and a.centre_m is not None
+    px_m = (0.5 - 0.07) / F_PX  # one pixel at the rim's height
+    assert a.radius_m == pytest.approx(12 * px_m - WALL_M, abs=1.5 * px_m)  # the ring's outer edge, less a wall
+    assert np.hypot(*a.centre_m) < px_m
+    assert a.floor_z_m == pytest.approx(0.0 + BASE_M)

@@ -13,8 +13,8 @@ the scoop point in metres from the environment camera's depth and calibration
 anchor plus the mixture's offset; the caller turns it into a joint target by IK
 (``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too. Two pieces of
 geometry from perception bound what it learned from one bowl: in a bowl smaller than the demos'
-the scoop is scaled down horizontally (``_scale``), and the tip stays ``FLOOR_CLEARANCE_M`` above
-the estimated floor.
+the scoop is scaled down horizontally (``_scale``), and the dish's lowest point stays
+``FLOOR_CLEARANCE_M`` above the estimated floor.
 
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
 the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
@@ -45,6 +45,8 @@ from policies.segmentation import ClassicalSegmenter, Segmenter
 #: an anchored policy's tip never goes lower over the estimated bowl floor than the demonstrations'
 #: lowest planned tip (the expert's drag: floor + 5 mm, + 2-3 mm) [m]
 FLOOR_CLEARANCE_M = 0.007
+#: the dish's length from its tip to its back (``imrl_ctrl.sim.robot.DISH_TIP_FROM_BACK_M``) [m]
+DISH_LENGTH_M = 0.0445
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
 POLICY_KIND = "imrl-bc-policy"
 #: the policy trained by the default config, shipped in the package (reproduced by the README's command)
@@ -229,7 +231,9 @@ class BCRuntime:
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         if self.anchored:
             tip_target = target_from_action(a * scale, ref, ANCHORED)
-            tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M)
+            # the dish's lowest point (its back, when tipped up) stays FLOOR_CLEARANCE_M over the floor
+            low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
+            tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)

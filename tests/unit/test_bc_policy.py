@@ -232,8 +232,22 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     policy.runtime.reset(seed=0)
     a = policy.runtime.act(t=1.0, **policy.runtime_inputs(obs))
     assert a.tip_target is not None and a.q_target is None
-    assert a.tip_target[2] == pytest.approx(policy.runtime._anchor.floor_z_m + FLOOR_CLEARANCE_M)
+    floor = policy.runtime._anchor.floor_z_m
+    assert a.tip_target[2] == pytest.approx(floor + FLOOR_CLEARANCE_M)  # level dish: the tip is lowest
+    # tipped up (pitch < 0) the dish's back is its lowest point: the tip is raised to keep it clear
+    from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M
+    from policies.runtime import DISH_LENGTH_M
+
+    assert DISH_LENGTH_M == DISH_TIP_FROM_BACK_M  # policies/ cannot import imrl_ctrl: the two must agree
+    with torch.no_grad():
+        policy.runtime.model.bc.act_mean[3] = -0.2
+    policy.runtime.reset(seed=0)
+    a = policy.runtime.act(t=1.0, **policy.runtime_inputs(obs))
+    assert a.tip_target is not None and a.tip_target[3] < -0.19
+    back_z = a.tip_target[2] + DISH_LENGTH_M * np.sin(a.tip_target[3])
+    assert back_z == pytest.approx(floor + FLOOR_CLEARANCE_M)
     no_depth = Frames(wrist=frames.wrist, env=frames.env, t=frames.t)
     policy.reset(seed=0)
     with pytest.raises(ValueError, match="depth"):
         policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history, frames=no_depth))
+

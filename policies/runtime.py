@@ -11,10 +11,11 @@ An anchored policy (``bc.model.action: anchored``) also measures, once per scoop
 the scoop point in metres from the environment camera's depth and calibration
 (``policies.scene_anchor``), and outputs the spoon tip's next pose (x, y, z, pitch, yaw) as the
 anchor plus the mixture's offset; the caller turns it into a joint target by IK
-(``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too. Two pieces of
+(``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too. Three pieces of
 geometry from perception bound what it learned from one bowl: in a bowl smaller than the demos'
-the scoop is scaled down horizontally (``_scale``), and the dish's lowest point stays
-``FLOOR_CLEARANCE_M`` above the estimated floor.
+the scoop is scaled down horizontally (``_scale``), the dish's lowest point stays
+``FLOOR_CLEARANCE_M`` above the estimated floor, and below the rim the tip stays
+``WALL_CLEARANCE_M`` inside the estimated wall.
 
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
 the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
@@ -42,9 +43,13 @@ from policies.representation import RepresentationModel
 from policies.scene_anchor import ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
-#: an anchored policy's tip never goes lower over the estimated bowl floor than the demonstrations'
-#: lowest planned tip (the expert's drag: floor + 5 mm, + 2-3 mm) [m]
-FLOOR_CLEARANCE_M = 0.007
+#: an anchored policy's dish never goes lower over the estimated bowl floor than this: the
+#: demonstrations' lowest planned tip is floor + 7-8 mm, and the arm settles a few mm under its
+#: target when the layer brakes it there (its 2.5 mm margin then stops every scoop) [m]
+FLOOR_CLEARANCE_M = 0.010
+#: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
+#: and a little [m]
+WALL_CLEARANCE_M = 0.02
 #: the dish's length from its tip to its back (``imrl_ctrl.sim.robot.DISH_TIP_FROM_BACK_M``) [m]
 DISH_LENGTH_M = 0.0445
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
@@ -234,6 +239,13 @@ class BCRuntime:
             # the dish's lowest point (its back, when tipped up) stays FLOOR_CLEARANCE_M over the floor
             low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
             tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
+            # below the rim, the tip keeps the dish's half width and a margin from the wall
+            rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
+            if anchor.centre_m is not None and anchor.radius_m > WALL_CLEARANCE_M and tip_target[2] < rim_z:
+                off = tip_target[:2] - anchor.centre_m
+                d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
+                if d > room:
+                    tip_target[:2] = anchor.centre_m + off * (room / d)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)

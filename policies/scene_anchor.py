@@ -16,7 +16,10 @@ per scoop, from the first environment frame, with nothing but the camera:
    bowl). ``rim_gap_m`` is its height above the anchor: how far the spoon must rise to clear it.
    The pixels at the rim's height outline the bowl: half their extent, less a typical wall
    (``WALL_M``), is the bowl's inner radius.
-5. The floor lies under the food, unseen: it is estimated as the table (the lowest surface in
+5. Where the segmenter's mask covers less than ``MIN_FOOD_OF_CAVITY`` of the bowl's cavity (what
+   the camera sees inside the rim outline, below the rim: a food the bowl's colour, say), the
+   cavity is taken as the food: in the depth image, what fills a bowl is its food.
+6. The floor lies under the food, unseen: it is estimated as the table (the lowest surface in
    view) plus a typical bowl base (``BASE_M``). Where food lies thick above it (``THICK_FOOD_M``,
    as the expert's search), and where it stands highest (its height averaged over
    ``TOP_WINDOW_PX``, within ``TOP_BAND_M`` of the top), at least ``ROOM_M`` inside the wall (room
@@ -48,9 +51,13 @@ BASE_M = 0.006  # a bowl's floor above the table it stands on (every shipped bow
 WALL_M = 0.006  # a bowl's wall, between its outline at the rim and its inner radius [m]
 THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop (the expert's rule) [m]
 RIM_BAND_M = 0.004  # pixels within this of the rim's height outline the bowl [m]
+MIN_FOOD_OF_CAVITY = 0.3  # a food mask smaller than this part of the bowl's cavity missed the food
+CAVITY_WALL_M = 0.01  # the cavity's pixels are this far inside the wall (not the inner wall itself) [m]
+CAVITY_BELOW_RIM_M = 0.005  # ... this far below the rim [m]
+CAVITY_ABOVE_TABLE_M = 0.001  # ... and above the table (not the table seen through a transparent wall) [m]
 TOP_WINDOW_PX = 9  # the food's height is averaged over this window (about the dish's width at 128 px) [px]
 TOP_BAND_M = 0.004  # the scoop point lies where that average is within this of its highest [m]
-ROOM_M = 0.035  # ... and this far inside the bowl's wall: room for the drag ahead (the expert's 35 mm) [m]
+ROOM_M = 0.045  # ... and this far inside the bowl's wall: room for the dish behind and the drag ahead [m]
 
 
 class AnchorError(ValueError):
@@ -126,6 +133,13 @@ def scoop_anchor(
     if rim.any():
         lo, hi = np.percentile(pts[rim][:, :2], [1.0, 99.0], axis=0)
         centre, radius = 0.5 * (lo + hi), max(float(np.mean(hi - lo)) / 2.0 - WALL_M, 0.0)
+    # what fills the bowl's cavity (inside the rim, clear of the wall, below the rim): where the
+    # segmenter sees little of it (a food the colour of the bowl, say), the cavity is the food
+    if radius > 0.0:
+        cavity = valid & (np.linalg.norm(pts[..., :2] - centre, axis=-1) <= radius - CAVITY_WALL_M)
+        cavity &= (z <= rim_z - CAVITY_BELOW_RIM_M) & (z > table_z + CAVITY_ABOVE_TABLE_M)
+        if food.sum() < MIN_FOOD_OF_CAVITY * cavity.sum():
+            food = cavity
     # where to search: thick food, where it stands highest, with room for the scoop inside the wall
     floor_z = table_z + BASE_M
     thick = food & (z >= floor_z + THICK_FOOD_M)

@@ -49,9 +49,12 @@ bc:
     hidden: [512, 512]
     modes: 5                   # robomimic's BC-GMM default
     min_std: 1.0e-4            # in normalised action units (robomimic)
-    action: absolute           # the next joint target; "delta" (target - q) got stuck against the bowl in closed loop
+    action: anchored           # the spoon tip's next pose relative to the scoop point the RGB-D env camera measures,
+                               # turned into joints by IK (policies/scene_anchor.py). "absolute" (the next joint
+                               # target) memorises the demos' bowl: 3 % SUR on unseen bowls; "delta" got stuck
     time_input: true           # time since the scoop's first step
-    z_dropout: 0.0             # dropout on each frame's z in training (0.3: validation NLL -7.2 vs +6.2, closed loop no better)
+    z_dropout: 0.5             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
+                               # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5)
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

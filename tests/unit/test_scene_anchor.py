@@ -101,3 +101,13 @@ def test_the_bowl_is_outlined_at_the_rim_and_the_floor_is_the_table_plus_a_base(
     assert a.radius_m == pytest.approx(12 * px_m - WALL_M, abs=1.5 * px_m)  # the ring's outer edge, less a wall
     assert np.hypot(*a.centre_m) < px_m
     assert a.floor_z_m == pytest.approx(0.0 + BASE_M)
+
+
+def test_where_the_segmenter_misses_the_food_what_fills_the_bowl_is_the_food() -> None:
+    K, T = _camera(0.5)
+    depth, food = _scene(food_z=0.03, rim_z=0.07)
+    mask = np.zeros_like(food)
+    mask[27:29, 27:29] = True  # four food pixels near the disc's edge: a food the colour of the bowl
+    a = scoop_anchor(np.zeros((SIZE, SIZE, 3), np.uint8), depth, K, T, _MaskSegmenter(mask))
+    assert a is not None and a.point_m[2] == pytest.approx(0.03, abs=1e-6)
+    assert np.hypot(*a.point_m[:2]) < 0.01, "the interior point of the bowl's cavity, not of the four pixels"

@@ -69,6 +69,17 @@ class LearnedPolicy:
         self._q_last = np.array(q, dtype=np.float64)
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
 
+    @property
+    def plan_info(self) -> dict[str, Any]:
+        """What the run's events record about each scoop (an anchored policy: its anchor too)."""
+        info: dict[str, Any] = {"scoop_point_found": self.runtime.scoop_point_found, "progress": self.last_progress}
+        anchor = getattr(self.runtime, "anchor", None)
+        if getattr(self.runtime, "anchored", False) and anchor is not None:
+            info.update(anchor_m=[round(float(v), 4) for v in anchor.point_m], rim_gap_m=round(anchor.rim_gap_m, 4),
+                        bowl_radius_m=round(anchor.radius_m, 4), ik_holds=self.ik_holds)
+        return info
+
+
 def make_policy(spec: str, policy_hz: float, seed: int, *, sample: bool = False) -> tuple[Policy, str]:
     """The policy named by ``spec`` and a one-line description of it (printed by the commands).
     ``sample``: a learned policy samples its mixture (seeded) instead of taking the best mode's mean."""

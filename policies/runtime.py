@@ -168,6 +168,11 @@ class BCRuntime:
             self._xy = xy if xy is not None else self.default_xy  # no food seen: the demos' mean point
         return self._xy
 
+    @property
+    def anchor(self) -> ScoopAnchor | None:
+        """This scoop's anchor (None before its first step, or for a joint-target policy)."""
+        return self._anchor
+
     def _scale(self, anchor: ScoopAnchor) -> NDArray[np.float64]:
         """How the demonstrated scoop is scaled in this bowl, per tip dimension: horizontally by the
         bowl's radius over the demos' where it is smaller (a scoop sized for the demos' bowl would

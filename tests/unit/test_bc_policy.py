@@ -164,6 +164,7 @@ def test_learned_policy_adapter_returns_joint_targets(tmp_path: Path) -> None:
     policy.reset(seed=0)
     target = policy.act(obs)
     assert target is not None and target.q.shape == (6,) and target.t_obs == 1.0 and not target.done
+    assert policy.plan_info["scoop_point_found"] is not None  # what the run's events record per scoop
     with pytest.raises(ValueError, match="camera frames"):
         policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history))
 
@@ -219,8 +220,9 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     policy.reset(seed=0)
     target = policy.act(obs)
     assert target is not None
-    anchor = policy.runtime._anchor
+    anchor = policy.runtime.anchor
     assert anchor is not None
+    assert policy.plan_info["anchor_m"] == [round(float(v), 4) for v in anchor.point_m]
     reached = tip_params(np.asarray(target.q))
     expected = np.array([*anchor.point_m, 0.0, 0.0]) + m.bc.act_mean.double().numpy()
     np.testing.assert_allclose(reached, expected, atol=0.02)  # within the mixture's spread around its mean
@@ -232,7 +234,7 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     policy.runtime.reset(seed=0)
     a = policy.runtime.act(t=1.0, **policy.runtime_inputs(obs))
     assert a.tip_target is not None and a.q_target is None
-    floor = policy.runtime._anchor.floor_z_m
+    floor = policy.runtime.anchor.floor_z_m
     assert a.tip_target[2] == pytest.approx(floor + FLOOR_CLEARANCE_M)  # level dish: the tip is lowest
     # tipped up (pitch < 0) the dish's back is its lowest point: the tip is raised to keep it clear
     from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M

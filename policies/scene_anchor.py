@@ -24,8 +24,8 @@ per scoop, from the first environment frame, with nothing but the camera:
    as the expert's search), and where it stands highest (its height averaged over
    ``TOP_WINDOW_PX``, within ``TOP_BAND_M`` of the top), at least ``ROOM_M`` inside the wall (room
    for the drag), only there is searched for the scoop point: a partly emptied bowl is scooped
-   where food is left, not in the last scoop's hole nor against its wall. Each rule is dropped,
-   last first, where it leaves no food.
+   where food is left, not in the last scoop's hole nor against its wall. Where that leaves no
+   food the rules are dropped in turn: the highest, then the thick, then the room rule.
 
 Pure numpy: the runtime and the training data compute it the same way from the same arrays.
 """

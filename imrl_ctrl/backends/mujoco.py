@@ -143,13 +143,6 @@ class SimObserver:
         d, cams = self._pose(snap), self._cameras()
         return {c: cams.render(d, c) for c in CAMERAS}
 
-    def render_with_masks(self, snap: Snapshot) -> tuple[dict[str, NDArray[np.uint8]], dict[str, NDArray[np.bool_]]]:
-        """RGB (H, W, 3) uint8 and the ground-truth target-food mask (H, W) bool per camera; the
-        mask covers the particles active in ``snap`` (eaten ones are excluded)."""
-        d, cams = self._pose(snap), self._cameras()
-        ids = self.world.food_geom_ids(snap.active)
-        return {c: cams.render(d, c) for c in CAMERAS}, {c: cams.render_mask(d, c, ids) for c in CAMERAS}
-
     def observe(self, snap: Snapshot) -> Observation:
         w = self.world
         q = snap.qpos[w.robot.qadr].copy()

@@ -33,9 +33,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from imrl_ctrl.sim.bowls import BowlGeometry
-from imrl_ctrl.sim.planning import chord, food_grid, heading, room_along, spoon_clearance, tip_pose
+from imrl_ctrl.sim.planning import chord, food_grid, heading, room_along, spoon_clearance, tip_params, tip_pose
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
+from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_TIP, IKError, ik_closest
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
 from policies.geometry import EmptyMaskError, ScoopPoint, scoop_point
 
@@ -263,9 +263,8 @@ class ScriptedExpert:
         }
         ts = rng.uniform(0.92, 1.08)
         t = 0.0
-        tip_now = fk_tool0(obs.q) @ T_TOOL0_TIP
-        fwd = tip_now[:3, 2]
-        wps = [Waypoint(0.0, tip_now[:3, 3], self._pitch_of(tip_now), "start", float(np.arctan2(fwd[1], fwd[0])))]
+        tip_now = tip_params(obs.q)  # x, y, z, pitch, yaw
+        wps = [Waypoint(0.0, tip_now[:3], float(tip_now[3]), "start", float(tip_now[4]))]
 
         def add(dt: float, xy: NDArray[np.float64], z: float, pitch: float, phase: str) -> None:
             nonlocal t
@@ -313,11 +312,6 @@ class ScriptedExpert:
                 break
             pitch += np.deg2rad(1.5)
         return pitch
-
-    @staticmethod
-    def _pitch_of(T_tip: NDArray[np.float64]) -> float:
-        fwd = T_tip[:3, 2]
-        return float(np.arcsin(np.clip(-fwd[2], -1.0, 1.0)))
 
     # --- acting --------------------------------------------------------------------------------------
     @property

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 EncoderKind = Literal["efficientnet_lite0", "resnet18", "resnet50", "small_cnn"]
 
@@ -111,11 +111,26 @@ class BCModelConfig(_Strict):
         "environment camera, turned into joint targets by IK",
     )
     time_input: bool = Field(default=True, description="feed the time since the scoop's first step")
+    absolute_inputs: bool = Field(
+        default=True,
+        description="feed the joint positions and the image-space scoop point; an anchored policy can leave them "
+        "out (false): it sees the tip's pose relative to the anchor, and those two place the scoop in the "
+        "demos' bowl",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
         default=1.1, ge=1.0, description="done at the latest after this x the longest demo's steps"
     )
+
+    @model_validator(mode="after")
+    def _absolute_inputs_need_an_anchor(self) -> BCModelConfig:
+        if not self.absolute_inputs and self.action != "anchored":
+            raise ValueError(
+                f"absolute_inputs: false needs action: anchored (a {self.action!r} policy has no other input "
+                "that says where the spoon is)"
+            )
+        return self
 
 
 class BCOptimConfig(_Strict):

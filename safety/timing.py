@@ -36,7 +36,7 @@ _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 #: a setpoint this close to a static goal, this slow (and as little accelerating), has arrived
 SNAP_RAD = 1e-12
 #: the smallest share of its limits a joint keeps when tracking along a direction
-DIRECTION_FLOOR = 0.2
+DIRECTION_FLOOR = 0.02
 
 
 class TimingError(RuntimeError):
@@ -103,9 +103,8 @@ class TimeParameterizer:
         self._in_track = self._input(ruckig.ControlInterface.Position)
         self._in_brake = self._input(ruckig.ControlInterface.Velocity)
         self._scale: FloatArray | None = None  # the limit scaling last set on the tracking input
-        self._amax = limits.acceleration_max.tolist()
-        self._jmax = limits.jerk_max.tolist()
-        self._vmax = limits.velocity_max.tolist()
+        #: the tracking input's acceleration, jerk and velocity limits as set (plain lists)
+        self._scaled = (limits.acceleration_max.tolist(), limits.jerk_max.tolist(), limits.velocity_max.tolist())
         self._traj = ruckig.Trajectory(6)
         self.state = State.rest(np.zeros(6))
 
@@ -151,22 +150,34 @@ class TimeParameterizer:
         return State(np.array(p), np.array(v), np.array(a))
 
     def _scale_limits(self, inp: ruckig.InputParameter, direction: FloatArray | None) -> None:
-        """Each joint's velocity, acceleration and jerk limits scaled by its share of the motion
-        ``direction`` (6,) (at least DIRECTION_FLOOR of them): the joints' time-optimal profiles
-        are then scaled copies of each other, so from rest, or moving along the direction, the
-        robot moves on the straight joint-space line of the reference (unsynchronized joints
-        would each arrive in their own time and bow the path, e.g. toward a bowl wall)."""
+        """Each joint's velocity, acceleration and jerk limits in proportion to its share of
+        the motion ``direction`` (6,), as large as the tightest joint allows (at least
+        DIRECTION_FLOOR of its own): the joints' time-optimal profiles are then scaled copies of
+        each other, so from rest, or moving along the direction, the robot moves on the straight
+        joint-space line of the reference (unsynchronized joints would each arrive in their own
+        time and bow the path, e.g. toward a bowl wall)."""
         lim = self.limits
-        if direction is None or not (direction).any():
-            scale = np.ones(6)
-        else:
-            scale = np.maximum(np.abs(direction) / np.max(np.abs(direction)), DIRECTION_FLOOR)
+        bases = (lim.acceleration_max, lim.jerk_max, lim.velocity_max)
+        free = direction is None or not direction.any()
+        # the cache key: the direction's shares, or (no direction) a key no share vector equals
+        scale = np.full(6, -1.0) if direction is None or free else np.abs(direction) / np.max(np.abs(direction))
         if self._scale is not None and np.array_equal(scale, self._scale):
             return  # the same direction as last tick: the limits are set already
         self._scale = scale
-        inp.max_velocity = (lim.velocity_max * scale).tolist()
-        inp.max_acceleration = (lim.acceleration_max * scale).tolist()
-        inp.max_jerk = (lim.jerk_max * scale).tolist()
+        if free:
+            limits = [b.tolist() for b in bases]
+        else:
+            # each joint's limits in proportion to its share of the motion, as large as the tightest
+            # joint allows (the wrist's limits are twice the shoulder's: scaled by the share alone,
+            # the wrist ran ahead of the line and bowed the path)
+            moving = scale > 0.0
+            limits = []
+            for b in bases:
+                k = float(np.min(b[moving] / scale[moving]))
+                limits.append(np.maximum(scale * k, DIRECTION_FLOOR * b).tolist())
+        a, j, v = limits
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = v, a, j
+        self._scaled = (a, j, v)
 
     def track(
         self,
@@ -197,7 +208,12 @@ class TimeParameterizer:
         if not math.isfinite(sum(g) + sum(gv)):
             raise TimingError("track: the reference is not finite")
         fq = None if final_q is None else final_q.tolist()
-        amax, jmax, vmax = self._amax, self._jmax, self._vmax
+        # the caps use the limits Ruckig gets (scaled by the direction): capped with the unscaled
+        # ones, a joint with a small share was asked for a speed it could not reach in time, and
+        # its time-optimal profile backed away first (from rest beside a bowl wall: into the wall,
+        # where certification stopped every plan and the arm never left)
+        self._scale_limits(inp, direction)
+        amax, jmax, vmax = self._scaled
         v = []
         for i in range(6):
             e, gvi = g[i] - q[i], gv[i]
@@ -216,7 +232,6 @@ class TimeParameterizer:
         inp.target_velocity = v
         # no synchronization: to arrive together at a MOVING reference, a joint with time to
         # spare would first back away (a time-synchronized profile to a non-zero target velocity)
-        self._scale_limits(inp, direction)
         nxt = self._next(inp, "track", sync=False)
         if not any(gv) and (np.abs(nxt.q - goal_q) <= SNAP_RAD).all() and nxt.at_rest(SNAP_RAD):
             return State.rest(goal_q)  # arrived: exactly at rest (not at a denormal speed)

@@ -253,3 +253,22 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     with pytest.raises(ValueError, match="depth"):
         policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history, frames=no_depth))
 
+
+
+def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_scoop_point() -> None:
+    """absolute_inputs: false drops the joint positions and the image-space scoop point (they place
+    the scoop in the demos' bowl); only an anchored network may, and the checkpoint round-trips."""
+    with pytest.raises(ValueError, match="absolute_inputs"):
+        BCTrainConfig.model_validate({"model": {"absolute_inputs": False}})
+    bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "absolute_inputs": False}})
+    m = _model(bc)
+    with_abs = _model(BCTrainConfig.model_validate({"model": {"action": "anchored"}}))
+    first = next(iter(m.bc.mlp.parameters()))
+    assert first.shape[1] == next(iter(with_abs.bc.mlp.parameters())).shape[1] - 2 - 6 * bc.model.frames
+    b, k, f = 3, bc.model.frames, m.encoder.out_dim
+    wrist, env, t, extra = torch.randn(b, k, f), torch.randn(b, f), torch.rand(b), torch.randn(b, k * 5 + 1)
+    a = m.bc(wrist, env, torch.rand(b, 2), torch.randn(b, k, 6), t, extra).mixture.means
+    other = m.bc(wrist, env, torch.rand(b, 2), torch.randn(b, k, 6), t, extra).mixture.means
+    assert torch.equal(a, other)
+    moved = m.bc(wrist, env, torch.rand(b, 2), torch.randn(b, k, 6), t, extra + 1.0).mixture.means
+    assert not torch.allclose(a, moved)

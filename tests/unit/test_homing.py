@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from imrl_ctrl.homing import ReturnHome
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
@@ -54,3 +55,39 @@ def test_away_from_home_it_goes_home_first_then_hands_over_at_rest() -> None:
     assert p.homing_steps == 2
     p.act(_obs(0.3, far))  # once handed over, the inner policy has the arm until the next reset
     assert inner.seen == [0.2, 0.3]
+
+
+def test_from_low_in_the_bowl_the_way_home_starts_as_a_translation_of_the_spoon_toward_home() -> None:
+    """Where the tip is well below home's, the first targets move the spoon (orientation kept) a
+    step toward home's tip; once back at home's height the target is home itself."""
+    from imrl_ctrl.homing import EXIT_STEP_M
+    from imrl_ctrl.sim.robot import T_TOOL0_TIP, fk_tool0, ik_closest
+
+    T_home = fk_tool0(HOME) @ T_TOOL0_TIP
+    T_low = T_home.copy()
+    T_low[:3, 3] += [0.03, 0.02, -0.12]
+    q_low = ik_closest(T_low, T_TOOL0_TIP, HOME, max_step_rad=1.0)
+    p = ReturnHome(_Inner(), HOME)
+    p.reset(seed=0)
+    t1 = p.act(_obs(0.0, q_low))
+    assert t1 is not None and t1.phase == "exit"
+    T1 = fk_tool0(np.asarray(t1.q)) @ T_TOOL0_TIP
+    np.testing.assert_allclose(T1[:3, :3], T_low[:3, :3], atol=1e-9)  # the orientation is kept
+    step = T1[:3, 3] - T_low[:3, 3]
+    to_home = T_home[:3, 3] - T_low[:3, 3]
+    assert np.linalg.norm(step) == pytest.approx(EXIT_STEP_M, rel=1e-6)
+    np.testing.assert_allclose(step / EXIT_STEP_M, to_home / np.linalg.norm(to_home), atol=1e-9)
+    # at home's height (the arm got there) the target is home
+    T_up = T_low.copy()
+    T_up[2, 3] = T_home[2, 3]
+    q_up = ik_closest(T_up, T_TOOL0_TIP, q_low, max_step_rad=1.0)
+    t2 = p.act(_obs(0.1, q_up))
+    assert t2 is not None and t2.phase == "home" and np.array_equal(t2.q, HOME)
+    assert p.exit_steps == 1 and p.homing_steps == 2
+
+
+def test_from_a_high_pose_the_way_home_is_the_joint_move() -> None:
+    p = ReturnHome(_Inner(), HOME)
+    p.reset(seed=0)
+    t = p.act(_obs(0.0, HOME + np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])))  # base turned: same height
+    assert t is not None and t.phase == "home" and p.exit_steps == 0

@@ -283,3 +283,29 @@ def test_non_finite_position_raises_in_brake() -> None:
         tp.brake()
     with pytest.raises(TimingError):
         tp.braking_trajectory(s0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_tracking_a_ramp_from_rest_stays_on_its_straight_joint_line(seed: int) -> None:
+    """From rest toward a first-order-hold ramp along a direction, every joint moves the way of the
+    ramp and covers the same fraction of it: the path is the straight joint-space line. (The wrist's
+    limits are twice the shoulder's; with the limits scaled by each joint's share alone, the wrist
+    ran ahead of the line, and a joint with a small share first backed away: beside a bowl wall
+    that was into the wall, and the layer stopped every plan there.)"""
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(-0.05, 0.05, 6)
+    d[rng.integers(0, 6)] = 0.002 * np.sign(rng.normal())  # one joint barely moves
+    tp = _tp()
+    period = 0.1
+    rows = []
+    for k in range(1, 30):
+        t = k * DT
+        s = tp.track(Q0 + d * min(t / period, 1.0), d / period if t < period else np.zeros(6), Q0 + d, d)
+        tp.commit(s)
+        rows.append(s)
+    for s in rows:
+        moved = s.q - Q0
+        assert np.all(moved * d >= -1e-15), "a joint moved against the ramp"
+        frac = moved / d
+        big = np.abs(d) >= 0.2 * np.max(np.abs(d))  # the floor lets the smallest shares run ahead
+        assert np.ptp(frac[big]) <= 1e-6 + 1e-3 * np.max(np.abs(frac)), frac

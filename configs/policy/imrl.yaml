@@ -53,8 +53,12 @@ bc:
                                # turned into joints by IK (policies/scene_anchor.py). "absolute" (the next joint
                                # target) memorises the demos' bowl: 3 % SUR on unseen bowls; "delta" got stuck
     time_input: true           # time since the scoop's first step
-    z_dropout: 0.5             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
-                               # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5)
+    absolute_inputs: false     # no joint positions or image-space scoop point: the tip's pose relative to the anchor
+                               # says where the spoon is (both place the scoop in the demos' bowl)
+    z_dropout: 0.8             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
+                               # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5); chosen on
+                               # that validation config: 0.8 without absolute inputs 15/15 seen, 8/18, AFS 3/10; 0.5
+                               # 12/15, 9/18, 2/10; 0.5 with them 13/15, 7/18, 3/10
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

@@ -351,16 +351,22 @@ class RunConfig(_Strict):
 class RecordConfig(_Strict):
     """A demonstration set for ``imrl-record`` (configs/record/*.yaml).
 
-    Demo i (0-based) of ``foods[j]`` is one scoop from a fresh bowl; its seed (scene and policy) is
+    Bowl i (0-based) of ``foods[j]`` is a fresh bowl; its seed (scene and policy) is
     ``seed * 1_000_000 + 1_000 * j + i`` and its fill fraction is drawn uniformly from
-    ``fill_range`` by ``numpy.random.default_rng(that seed)``. Demos are interleaved by food (demo N
-    is i = N // len(foods), j = N % len(foods)), so a recording cut short is still balanced.
+    ``fill_range`` by ``numpy.random.default_rng(that seed)``. ``scoops_per_bowl`` sequential
+    scoops are taken from it (no refill, the arm back home between them), each recorded as its own
+    demo with its ``scoop_index``: the later ones scoop from a partly emptied bowl. Bowls are
+    interleaved by food (bowl N is i = N // len(foods), j = N % len(foods)), so a recording cut
+    short is still balanced.
     Physics, executor and metric settings come from the run config ``run``.
     """
 
     bowl: str = "white_circular"
     foods: list[str] = Field(default=["cereal", "jello", "water"], min_length=1)
-    demos_per_food: int = Field(default=10, ge=1, le=999)
+    demos_per_food: int = Field(default=10, ge=1, le=999, description="fresh bowls per food")
+    scoops_per_bowl: int = Field(
+        default=1, ge=1, le=20, description="sequential scoops from each bowl, each recorded as its own demo"
+    )
     seed: int = Field(default=0, ge=0, le=1_000_000)
     fill_range: tuple[float, float] = (0.35, 0.7)
     render_size_px: int = Field(default=128, ge=32, le=1024)

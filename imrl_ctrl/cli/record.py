@@ -3,11 +3,12 @@
 imrl-record [--config NAME|PATH] [--out PATH] [--policy expert] [--overwrite] [--smoke]
             [--engine local|ray] [--ray-address ADDR] [--workers N]
 
-Each demo is one scoop from a fresh bowl, run through the full executor and safety layer on
-simulated time (deterministic for its seed). Demos run in this process, or in parallel (``--workers``
-local processes, or one Ray task each with ``--engine ray``); the driver writes each finished demo
-to the file at once, in demo order (a demo that finishes early waits for those before it), so the
-file is the same whatever the engine. The layout is documented in ``policies/demos.py``
+Each demo is one scoop, run through the full executor and safety layer on simulated time
+(deterministic for its seed): ``scoops_per_bowl`` sequential scoops from each fresh bowl, each its
+own demo. Bowls run in this process, or in parallel (``--workers`` local processes, or one Ray task
+each with ``--engine ray``); the driver writes each finished bowl's demos to the file at once, in
+order (a bowl that finishes early waits for those before it), so the file is the same whatever the
+engine. The layout is documented in ``policies/demos.py``
 and the README. Exit 0 when every demo ran, 1 if the executor faulted in any (those demos are
 still recorded, with their outcome), 2 for usage/config errors, 130 on Ctrl-C (finished demos kept).
 """
@@ -43,7 +44,7 @@ from imrl_ctrl.recording import DemoSteps, DemoWriter, RecordingError, Recording
 from imrl_ctrl.sim.foods import SceneError
 from imrl_ctrl.sim.metrics import ScoopResult
 
-SMOKE: dict[str, Any] = {"demos_per_food": 1, "render_size_px": 64}
+SMOKE: dict[str, Any] = {"demos_per_food": 1, "scoops_per_bowl": 1, "render_size_px": 64}
 SMOKE_OUT = Path("data/demos-smoke.hdf5")
 
 
@@ -117,10 +118,22 @@ class DemoJob:
 
 @dataclass(frozen=True)
 class DemoResult:
+    """One bowl's scoops, in order: the recorded steps (None: the policy returned no target) and
+    the score of each."""
+
     plan: DemoPlan
-    steps: DemoSteps | None  # None: the policy returned no target
-    scoop: ScoopResult | None
+    takes: tuple[tuple[DemoSteps | None, ScoopResult], ...]
     fault: str | None
+
+    @property
+    def steps(self) -> DemoSteps | None:
+        """The first scoop's steps."""
+        return self.takes[0][0] if self.takes else None
+
+    @property
+    def scoop(self) -> ScoopResult | None:
+        """The first scoop's score."""
+        return self.takes[0][1] if self.takes else None
 
 
 def record_demo(job: DemoJob) -> DemoResult:
@@ -130,8 +143,11 @@ def record_demo(job: DemoJob) -> DemoResult:
 
     cfg = job.run
     rec = RecordingPolicy(make_policy(cfg.policy, cfg.executor.policy_hz, cfg.seed)[0])
-    res = run_scoops(cfg, job.bowl, job.food, job.robot, rec, Telemetry(), frames=False, masks=True)
-    return DemoResult(job.plan, rec.take(), res.scoops[0] if res.scoops else None, res.fault)
+    takes: list[tuple[DemoSteps | None, ScoopResult]] = []
+    # each scoop's steps are taken once it is scored (the next scoop's homing resets the recorder)
+    res = run_scoops(cfg, job.bowl, job.food, job.robot, rec, Telemetry(), frames=False, masks=True,
+                     on_scoop=lambda scoop, _t: takes.append((rec.take(), scoop)))
+    return DemoResult(job.plan, tuple(takes), res.fault)
 
 
 def _summary(cfg: RecordConfig, rows: list[tuple[str, int, bool]], writer: DemoWriter, seconds: float) -> str:
@@ -173,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
                 "policy": cfg.policy,
                 "robot": cfg.robot,
                 "safety": cfg.safety,
-                "scoops": 1,
+                "scoops": cfg.scoops_per_bowl,
                 "realtime": False,
             },
         )
@@ -201,8 +217,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"imrl-record: error: {err}", file=sys.stderr)
         return 2
     print(f"imrl-record: policy {policy_desc}")
+    per = f", {cfg.scoops_per_bowl} sequential scoops each" if cfg.scoops_per_bowl > 1 else ""
     print(
-        f"imrl-record: {len(plans)} demos ({cfg.demos_per_food} each of {', '.join(cfg.foods)}) in {bowl.name}, "
+        f"imrl-record: {len(plans)} bowls{per} ({cfg.demos_per_food} each of {', '.join(cfg.foods)}) in {bowl.name}, "
         f"fill {cfg.fill_range[0]:.2f}-{cfg.fill_range[1]:.2f}, {cfg.render_size_px} px, seed {cfg.seed} -> {cfg.out}"
     )
     from tqdm import tqdm
@@ -211,15 +228,17 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[tuple[str, int, bool]] = []
     faults = 0
     t0 = time.perf_counter()
-    bar = tqdm(total=len(plans), desc="demos", unit="demo", dynamic_ncols=True)
+    bar = tqdm(total=len(plans), desc="bowls", unit="bowl", dynamic_ncols=True)
 
     def write(r: DemoResult) -> None:
-        p, steps, scoop = r.plan, r.steps, r.scoop
-        if steps is None:
-            tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): no step recorded, skipped")
-            return
-        writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy)
-        rows.append((p.food, steps.num_samples, bool(scoop and scoop.success)))
+        p = r.plan
+        for i, (steps, scoop) in enumerate(r.takes):  # fill_fraction: the bowl's before its first scoop
+            if steps is None:
+                tqdm.write(f"imrl-record: bowl {p.index} ({p.food}, seed {p.seed}) scoop {i}: no step recorded, skipped")
+                continue
+            writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy,
+                            scoop_index=i)
+            rows.append((p.food, steps.num_samples, bool(scoop.success)))
 
     sink = OrderedSink(write, lambda r: r.plan.index)
 
@@ -230,8 +249,8 @@ def main(argv: list[str] | None = None) -> int:
             faults += 1
             tqdm.write(f"imrl-record: demo {p.index} ({p.food}, seed {p.seed}): executor FAULTED: {r.fault}")
         sink(r)
-        outcome = r.scoop.outcome if r.scoop else "unscored"
-        bar.set_postfix_str(f"last: {p.food} {outcome}, {r.steps.num_samples if r.steps else 0} steps")
+        outcomes = "/".join(sc.outcome for _, sc in r.takes) or "unscored"
+        bar.set_postfix_str(f"last: {p.food} {outcomes}, {sum(st.num_samples for st, _ in r.takes if st)} steps")
         bar.update(1)
 
     try:

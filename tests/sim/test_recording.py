@@ -206,3 +206,22 @@ def test_imrl_run_records_its_scoops(tmp_path: Path) -> None:
         assert (a["food"], a["property"], a["scoop_index"]) == ("water", "liquid", 0)
         assert a["outcome"] == summary["scoops"][0]["outcome"]
         assert f.demo("demo_0", ["env_rgb"]).obs["env_rgb"].shape[1:] == (32, 32, 3)
+
+
+def test_sequential_scoops_from_one_bowl_are_each_a_demo_starting_from_home(tmp_path: Path) -> None:
+    """scoops_per_bowl 2: two demos from the same bowl, seed and fill (the bowl's before its first
+    scoop), scoop_index 0 and 1; the second starts from home too, from a bowl with less food."""
+    cfg = tmp_path / "two.yaml"
+    cfg.write_text(f"foods: [cereal]\ndemos_per_food: 1\nscoops_per_bowl: 2\nrender_size_px: {SIZE}\n"
+                   "fill_range: [0.4, 0.4]\n")
+    out = tmp_path / "demos.hdf5"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert record_cli.main(["--config", str(cfg), "--out", str(out)]) == 0
+    with h5py.File(out, "r") as f:
+        a, b = f["data/demo_0"], f["data/demo_1"]
+        assert (a.attrs["scoop_index"], b.attrs["scoop_index"]) == (0, 1)
+        assert a.attrs["seed"] == b.attrs["seed"] and a.attrs["fill_fraction"] == b.attrs["fill_fraction"]
+        np.testing.assert_allclose(b["obs/joint_pos"][0], a["obs/joint_pos"][0], atol=0.02)  # both from home
+        if a.attrs["scooped_count"] > 0:
+            assert b["obs/fullness"][0] < a["obs/fullness"][0]
+        assert f["data"].attrs["total"] == a.attrs["num_samples"] + b.attrs["num_samples"]

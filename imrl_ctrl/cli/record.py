@@ -234,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         p = r.plan
         for i, (steps, scoop) in enumerate(r.takes):  # fill_fraction: the bowl's before its first scoop
             if steps is None:
-                tqdm.write(f"imrl-record: bowl {p.index} ({p.food}, seed {p.seed}) scoop {i}: no step recorded, skipped")
+                tqdm.write(f"imrl-record: bowl {p.index} ({p.food}, seed {p.seed}) scoop {i}: no step recorded, "
+                           "skipped")
                 continue
             writer.add_demo(steps, fill_fraction=p.fill_fraction, seed=p.seed, result=scoop, policy=cfg.policy,
                             scoop_index=i)

@@ -36,7 +36,7 @@ _OK = (ruckig.Result.Working, ruckig.Result.Finished)
 #: a setpoint this close to a static goal, this slow (and as little accelerating), has arrived
 SNAP_RAD = 1e-12
 #: the smallest share of its limits a joint keeps when tracking along a direction
-DIRECTION_FLOOR = 0.02
+DIRECTION_FLOOR = 0.2
 
 
 class TimingError(RuntimeError):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from safety.limits import JointLimits
-from safety.timing import State, TimeParameterizer, TimingError
+from safety.timing import DIRECTION_FLOOR, State, TimeParameterizer, TimingError
 
 DT = 0.002  # 500 Hz servo
 VEL_REL_TOL = 1e-9
@@ -288,7 +288,8 @@ def test_non_finite_position_raises_in_brake() -> None:
 @pytest.mark.parametrize("seed", range(4))
 def test_tracking_a_ramp_from_rest_stays_on_its_straight_joint_line(seed: int) -> None:
     """From rest toward a first-order-hold ramp along a direction, every joint moves the way of the
-    ramp and covers the same fraction of it: the path is the straight joint-space line. (The wrist's
+    ramp, and every joint above its limits' floor covers the same fraction of it: the path is the
+    straight joint-space line. (The wrist's
     limits are twice the shoulder's; with the limits scaled by each joint's share alone, the wrist
     ran ahead of the line, and a joint with a small share first backed away: beside a bowl wall
     that was into the wall, and the layer stopped every plan there.)"""
@@ -307,5 +308,7 @@ def test_tracking_a_ramp_from_rest_stays_on_its_straight_joint_line(seed: int) -
         moved = s.q - Q0
         assert np.all(moved * d >= -1e-15), "a joint moved against the ramp"
         frac = moved / d
-        big = np.abs(d) >= 0.2 * np.max(np.abs(d))  # the floor lets the smallest shares run ahead
+        share = np.abs(d) / np.max(np.abs(d))
+        k = np.min(LIMITS.jerk_max / share)
+        big = share * k >= DIRECTION_FLOOR * LIMITS.jerk_max  # a joint at its floor may run ahead
         assert np.ptp(frac[big]) <= 1e-6 + 1e-3 * np.max(np.abs(frac)), frac

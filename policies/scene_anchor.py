@@ -57,7 +57,7 @@ CAVITY_BELOW_RIM_M = 0.005  # ... this far below the rim [m]
 CAVITY_ABOVE_TABLE_M = 0.001  # ... and above the table (not the table seen through a transparent wall) [m]
 TOP_WINDOW_PX = 9  # the food's height is averaged over this window (about the dish's width at 128 px) [px]
 TOP_BAND_M = 0.004  # the scoop point lies where that average is within this of its highest [m]
-ROOM_M = 0.045  # ... and this far inside the bowl's wall: room for the dish behind and the drag ahead [m]
+ROOM_M = 0.030  # ... and this far inside the bowl's wall: room for the dish behind and the drag ahead [m]
 
 
 class AnchorError(ValueError):

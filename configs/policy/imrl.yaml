@@ -56,9 +56,8 @@ bc:
     absolute_inputs: false     # no joint positions or image-space scoop point: the tip's pose relative to the anchor
                                # says where the spoon is (both place the scoop in the demos' bowl)
     z_dropout: 0.8             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
-                               # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5); chosen on
-                               # that validation config: 0.8 without absolute inputs 15/15 seen, 8/18, AFS 3/10; 0.5
-                               # 12/15, 9/18, 2/10; 0.5 with them 13/15, 7/18, 3/10
+                               # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5); 0.8 and no
+                               # absolute inputs were chosen on that config (README: the learned policy)
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:
@@ -74,8 +73,8 @@ bc:
     seed: 0
     threads: 1
   data:
-    demos: data/demos.hdf5     # imrl-record: the paper's 30 demos (white_circular x cereal, jello, water)
+    demos: data/demos.hdf5     # imrl-record: 30 bowls (white_circular x cereal, jello, water) x 2 sequential scoops
     train_filter: train
     valid_filter: valid
-    success_only: true         # the expert's 4 "too little" demos are left out
+    success_only: true         # the expert's 3 unsuccessful training demos are left out (51 of 54 train)
   storage: fp16                # the deployable checkpoint's weights (the model is rounded to it before evaluation)

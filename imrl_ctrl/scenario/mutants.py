@@ -39,7 +39,9 @@ CARRY_TILT_MUTANT_DEG = 89.9
 MUTANTS: tuple[Mutant, ...] = (
     Mutant(
         LayerMutation("dish missing from the collision model", spoon_bodies=(SPOON_ROOT_BODY,)),
-        ("target_through_bowl_floor",),
+        # toward the floor along the straight joint line, the spoon parts this mutant still models
+        # stop it 2.6 mm short (the bowed path used to take the dish there first): the wall catches it
+        ("target_inside_bowl_wall", "target_through_bowl_floor"),
     ),
     Mutant(LayerMutation("bowl mesh offset 2 cm", bowl_offset_m=(0.02, 0.0, 0.0)), ("target_inside_bowl_wall",)),
     Mutant(LayerMutation("arm capsule at half its radius", radius_scale=(SHRUNK_LINK, 0.5)), ("wrist_2_into_bowl",)),

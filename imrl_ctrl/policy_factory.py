@@ -15,6 +15,9 @@ from imrl_ctrl.sim.planning import joints_for_tip, tip_params
 from imrl_ctrl.sim.robot import IKError
 from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
+#: where the tip pose has no IK solution on the branch, these fractions of the way there are tried
+IK_FRACTIONS = (1.0, 0.5, 0.25, 0.125)
+
 
 class PolicySpecError(ConfigError):
     """The policy named cannot be built; the message says what to pass instead."""
@@ -26,7 +29,8 @@ class LearnedPolicy:
 
     An anchored runtime answers with the spoon tip's next pose; it is turned into the joint target
     here, by the UR3e's closed-form IK on the arm branch of the last target (a pose out of reach,
-    or reachable only on another branch, holds the last target: the executor still validates it).
+    or reachable only on another branch, moves the tip part of the way, or else holds the last
+    target: the executor still validates it).
     It also gets the environment camera's depth and calibration and the tip's pose at q (FK)."""
 
     needs_frames = True
@@ -59,15 +63,23 @@ class LearnedPolicy:
         self.last_progress = a.progress
         if a.tip_target is not None:
             q_near = self._q_last if self._q_last is not None else obs.q
-            try:
-                q = joints_for_tip(a.tip_target, q_near, MAX_IK_STEP_RAD)
-            except IKError:
-                self.ik_holds += 1
-                q = q_near
+            q = self._toward(a.tip_target, q_near, tip_params(q_near))
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
+
+    def _toward(self, tip_target: Any, q_near: Any, tip_near: Any) -> Any:
+        """Joints for the tip pose on q_near's branch; where it has none, for the pose a half, a
+        quarter or an eighth of the way there from the last target's (a target beyond reach still
+        moves the tip toward it); where none of those either, q_near (a hold)."""
+        for f in IK_FRACTIONS:
+            try:
+                return joints_for_tip(tip_near + f * (np.asarray(tip_target) - tip_near), q_near, MAX_IK_STEP_RAD)
+            except IKError:
+                continue
+        self.ik_holds += 1
+        return q_near
 
     @property
     def plan_info(self) -> dict[str, Any]:

@@ -272,3 +272,20 @@ def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_
     assert torch.equal(a, other)
     moved = m.bc(wrist, env, torch.rand(b, 2), torch.randn(b, k, 6), t, extra + 1.0).mixture.means
     assert not torch.allclose(a, moved)
+
+
+def test_a_tip_pose_beyond_reach_moves_the_tip_part_of_the_way_toward_it() -> None:
+    """Where the anchored target has no IK solution on the branch, the adapter tries a half, a
+    quarter, an eighth of the way there (the arm still moves toward it); only then it holds."""
+    from imrl_ctrl.sim.planning import tip_params
+
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    tip0 = tip_params(q0)
+    far = tip0 + np.array([0.0, 0.0, 0.45, 0.0, 0.0])  # beyond the UR3e's 0.5 m reach
+    adapter = LearnedPolicy(None, "test")
+    q = adapter._toward(far, q0, tip0)
+    reached = tip_params(q)
+    assert tip0[2] + 0.04 < reached[2] < far[2] - 0.1 and adapter.ik_holds == 0
+    np.testing.assert_allclose(reached[[0, 1, 3, 4]], tip0[[0, 1, 3, 4]], atol=1e-6)
+    nowhere = tip0 + np.array([0.0, 0.0, 1e6, 0.0, 0.0])
+    assert np.array_equal(adapter._toward(nowhere, q0, tip0), q0) and adapter.ik_holds == 1

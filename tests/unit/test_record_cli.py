@@ -110,6 +110,7 @@ def test_ctrl_c_keeps_the_finished_demos(
             policy.act(_obs(0.1 * k))
         scoop = SimpleNamespace(success=len(calls) == 1, outcome="success" if len(calls) == 1 else "spilled")
         scoop.scooped_count = 2
+        kw["on_scoop"](scoop, 0.6)  # as run_scoops does once a scoop is scored
         return SimpleNamespace(scoops=[scoop], fault=None)
 
     monkeypatch.setattr(imrl_ctrl.episode, "run_scoops", fake_run_scoops)

@@ -39,6 +39,8 @@ HOME_REST_RAD_S = 0.05
 EXIT_BELOW_HOME_M = 0.03
 #: ... each target this far along it from the measured tip (a carrot: the layer times the motion) [m]
 EXIT_STEP_M = 0.01
+#: ... until the tip is this near home's height [m]
+EXIT_DONE_BELOW_HOME_M = 0.005
 #: the exit's IK stays on the arm's branch: no joint further than this from the last target [rad]
 EXIT_MAX_IK_STEP_RAD = 0.4
 
@@ -94,11 +96,11 @@ class ReturnHome:
         of reach): then the target is home."""
         if self._exit is None or self._exit_q is None:
             return None
-        if float(tip_params(q)[2]) >= float(self._home_tip[2]) - 0.005:
+        here = tip_params(q)[:3]
+        if here[2] >= self._home_tip[2] - EXIT_DONE_BELOW_HOME_M:
             self._exit = None
             return None
         T = self._exit.copy()
-        here = tip_params(q)[:3]
         to_home = self._home_tip[:3] - here
         dist = float(np.linalg.norm(to_home))
         T[:3, 3] = here + to_home * min(1.0, EXIT_STEP_M / max(dist, 1e-9))

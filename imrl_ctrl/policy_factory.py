@@ -63,19 +63,24 @@ class LearnedPolicy:
         self.last_progress = a.progress
         if a.tip_target is not None:
             q_near = self._q_last if self._q_last is not None else obs.q
-            q = self._toward(a.tip_target, q_near, tip_params(q_near))
+            q = self._toward(a.tip_target, q_near)
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
 
-    def _toward(self, tip_target: Any, q_near: Any, tip_near: Any) -> Any:
+    def _toward(self, tip_target: Any, q_near: Any) -> Any:
         """Joints for the tip pose on q_near's branch; where it has none, for the pose a half, a
         quarter or an eighth of the way there from the last target's (a target beyond reach still
         moves the tip toward it); where none of those either, q_near (a hold)."""
+        target = np.asarray(tip_target, dtype=np.float64)
+        tip_near: Any = None  # q_near's tip pose: forward kinematics only once the full pose failed
         for f in IK_FRACTIONS:
+            if f < 1.0 and tip_near is None:
+                tip_near = tip_params(np.asarray(q_near, dtype=np.float64))
+            pose = target if f == 1.0 else tip_near + f * (target - tip_near)
             try:
-                return joints_for_tip(tip_near + f * (np.asarray(tip_target) - tip_near), q_near, MAX_IK_STEP_RAD)
+                return joints_for_tip(pose, q_near, MAX_IK_STEP_RAD)
             except IKError:
                 continue
         self.ik_holds += 1

@@ -158,13 +158,15 @@ class TimeParameterizer:
         time and bow the path, e.g. toward a bowl wall)."""
         lim = self.limits
         bases = (lim.acceleration_max, lim.jerk_max, lim.velocity_max)
-        free = direction is None or not direction.any()
         # the cache key: the direction's shares, or (no direction) a key no share vector equals
-        scale = np.full(6, -1.0) if direction is None or free else np.abs(direction) / np.max(np.abs(direction))
+        if direction is None or not direction.any():
+            scale = np.full(6, -1.0)
+        else:
+            scale = np.abs(direction) / np.max(np.abs(direction))
         if self._scale is not None and np.array_equal(scale, self._scale):
             return  # the same direction as last tick: the limits are set already
         self._scale = scale
-        if free:
+        if scale[0] < 0.0:  # no direction: the full limits
             limits = [b.tolist() for b in bases]
         else:
             # each joint's limits in proportion to its share of the motion, as large as the tightest

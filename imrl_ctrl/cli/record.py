@@ -125,16 +125,6 @@ class DemoResult:
     takes: tuple[tuple[DemoSteps | None, ScoopResult], ...]
     fault: str | None
 
-    @property
-    def steps(self) -> DemoSteps | None:
-        """The first scoop's steps."""
-        return self.takes[0][0] if self.takes else None
-
-    @property
-    def scoop(self) -> ScoopResult | None:
-        """The first scoop's score."""
-        return self.takes[0][1] if self.takes else None
-
 
 def record_demo(job: DemoJob) -> DemoResult:
     """Run one demo through the executor with a RecordingPolicy (in any process)."""

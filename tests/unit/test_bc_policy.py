@@ -283,9 +283,9 @@ def test_a_tip_pose_beyond_reach_moves_the_tip_part_of_the_way_toward_it() -> No
     tip0 = tip_params(q0)
     far = tip0 + np.array([0.0, 0.0, 0.45, 0.0, 0.0])  # beyond the UR3e's 0.5 m reach
     adapter = LearnedPolicy(None, "test")
-    q = adapter._toward(far, q0, tip0)
+    q = adapter._toward(far, q0)
     reached = tip_params(q)
     assert tip0[2] + 0.04 < reached[2] < far[2] - 0.1 and adapter.ik_holds == 0
     np.testing.assert_allclose(reached[[0, 1, 3, 4]], tip0[[0, 1, 3, 4]], atol=1e-6)
     nowhere = tip0 + np.array([0.0, 0.0, 1e6, 0.0, 0.0])
-    assert np.array_equal(adapter._toward(nowhere, q0, tip0), q0) and adapter.ik_holds == 1
+    assert np.array_equal(adapter._toward(nowhere, q0), q0) and adapter.ik_holds == 1

@@ -1,6 +1,7 @@
 """Which policy a run uses: ``bundled`` (the trained IMRL policy shipped in the package, the
-default), ``expert`` (the scripted demonstrator), or a policy checkpoint folder written by
-``imrl-train`` (``OUT/bc/policy``)."""
+default), ``expert`` (the scripted demonstrator), ``expert_anchored`` (the demonstrator scooping at
+the anchor and heading the anchored policy measures: ``imrl-record``'s), or a policy checkpoint
+folder written by ``imrl-train`` (``OUT/bc/policy``)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from imrl_ctrl.sim.planning import joints_for_tip, tip_params
 from imrl_ctrl.sim.robot import IKError
 from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
+#: the expert that scoops where the anchored policy's anchor and heading say (demos for it)
+EXPERT_ANCHORED = "expert_anchored"
 #: where the tip pose has no IK solution on the branch, these fractions of the way there are tried
 IK_FRACTIONS = (1.0, 0.5, 0.25, 0.125)
 
@@ -93,7 +96,8 @@ class LearnedPolicy:
         anchor = getattr(self.runtime, "anchor", None)
         if getattr(self.runtime, "anchored", False) and anchor is not None:
             info.update(anchor_m=[round(float(v), 4) for v in anchor.point_m], rim_gap_m=round(anchor.rim_gap_m, 4),
-                        bowl_radius_m=round(anchor.radius_m, 4), ik_holds=self.ik_holds)
+                        bowl_radius_m=round(anchor.radius_m, 4),
+                        heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds)
         return info
 
 
@@ -102,10 +106,15 @@ def make_policy(spec: str, policy_hz: float, seed: int, *, sample: bool = False)
     ``sample``: a learned policy samples its mixture (seeded) instead of taking the best mode's mean."""
     if spec == "expert":
         return ScriptedExpert(1.0 / policy_hz, seed), "expert (scripted demonstrator, privileged)"
+    if spec == EXPERT_ANCHORED:
+        return ScriptedExpert(1.0 / policy_hz, seed, follow_anchor=True), (
+            "expert_anchored (scripted demonstrator, privileged, scooping at the anchor and heading the anchored "
+            "policy measures)"
+        )
     if spec != "bundled" and not Path(spec).exists():  # before importing torch: a typo fails fast
         raise PolicySpecError(
-            f"policy {spec!r}: no such checkpoint folder; valid: 'bundled', 'expert' or a folder imrl-train wrote "
-            "(OUT/bc/policy)"
+            f"policy {spec!r}: no such checkpoint folder; valid: 'bundled', 'expert', '{EXPERT_ANCHORED}' or a folder "
+            "imrl-train wrote (OUT/bc/policy)"
         )
     from policies.checkpoint import CheckpointError
     from policies.runtime import BUNDLED_POLICY, load_runtime

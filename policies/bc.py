@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F  # noqa: N812
@@ -111,16 +112,44 @@ ANCHORED = "anchored"
 TIP_DIM = 5
 
 
+def _turn(xy: Any, yaw: Any) -> Any:
+    """(..., 2) horizontal offsets turned by yaw (...,) [rad]; numpy or torch."""
+    lib = torch if isinstance(xy, torch.Tensor) else np
+    c, s = lib.cos(yaw), lib.sin(yaw)
+    return lib.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], -1)
+
+
+def _wrap(a: Any) -> Any:
+    """Angles into [-pi, pi) [rad]; numpy or torch."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def action_from_target(target: Any, ref: Any, kind: str) -> Any:
     """What the mixture models for a next target: the target itself (``absolute``), its offset from
-    the joint positions ``ref`` (``delta``), or, for a tip-pose target (5,), its offset from the
-    scoop anchor ``ref`` (x, y, z, 0, 0) (``anchored``). (D,) or (B, D); numpy or torch."""
-    return target if kind == "absolute" else target - ref
+    the joint positions ``ref`` (``delta``), or, for a tip-pose target (5,), its pose in the scoop
+    anchor's frame ``ref`` (x, y, z, 0, heading) (``anchored``): the offset from the anchor, turned
+    so that x lies along the heading, and the yaw relative to the heading (a heading of 0 leaves
+    the offset in the base frame's axes). (D,) or (B, D), broadcasting; numpy or torch."""
+    if kind == "absolute":
+        return target
+    d = target - ref
+    if kind != ANCHORED:
+        return d
+    lib = torch if isinstance(d, torch.Tensor) else np
+    yaw = ref[..., 4] + 0.0 * d[..., 4]  # broadcast to d's shape
+    return lib.concatenate([_turn(d[..., :2], -yaw), d[..., 2:4], _wrap(d[..., 4:5])], -1)
 
 
 def target_from_action(action: Any, ref: Any, kind: str) -> Any:
     """The inverse of ``action_from_target``: the next target (joints [rad], or a tip pose)."""
-    return action if kind == "absolute" else action + ref
+    if kind == "absolute":
+        return action
+    if kind != ANCHORED:
+        return action + ref
+    lib = torch if isinstance(action, torch.Tensor) else np
+    yaw = ref[..., 4] + 0.0 * action[..., 4]
+    out = lib.concatenate([_turn(action[..., :2], yaw), action[..., 2:4], action[..., 4:5]], -1) + ref
+    return lib.concatenate([out[..., :4], _wrap(out[..., 4:5])], -1)
 
 
 def action_size(kind: str) -> int:

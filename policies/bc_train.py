@@ -107,8 +107,10 @@ def load_bc_data(
     k: int,
     segmenter: Segmenter,
     progress: bool = True,
+    heading: bool = False,
 ) -> BCData:
-    """Read and encode the demos ``names`` of the file at ``path``."""
+    """Read and encode the demos ``names`` of the file at ``path``. ``heading``: each anchor carries
+    its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0."""
     from tqdm import tqdm
 
     keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "rim_gap", "t_rel", "xy", "progress")
@@ -131,7 +133,8 @@ def load_bc_data(
             K = np.asarray(d.attrs["env_camera_intrinsics"], dtype=np.float64).reshape(3, 3)
             T_cam = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
             anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T_cam, segmenter)
-            a5 = [*anchor.point_m, 0.0, 0.0] if anchor is not None else [np.nan] * TIP_DIM
+            yaw = anchor.heading_rad if anchor is not None and heading else 0.0
+            a5 = [*anchor.point_m, 0.0, yaw] if anchor is not None else [np.nan] * TIP_DIM
             radius.append(anchor.radius_m if anchor is not None and anchor.radius_m > 0 else np.nan)
             parts["anchor"].append(torch.tensor([a5] * n, dtype=torch.float32))
             parts["rim_gap"].append(torch.full((n,), anchor.rim_gap_m if anchor is not None else np.nan))
@@ -159,7 +162,8 @@ def load_bc_data(
 @dataclass(frozen=True)
 class SceneDefaults:
     """What stands in for a scoop point or anchor the segmenter did not find: the training demos'
-    means. xy (2,) normalised image coordinates; anchor (5,) (x, y, z [m], 0, 0); rim_gap [m]."""
+    means. xy (2,) normalised image coordinates; anchor (5,) (x, y, z [m], 0, heading [rad] or 0);
+    rim_gap [m]."""
 
     xy: torch.Tensor
     anchor: torch.Tensor
@@ -189,7 +193,7 @@ def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch
     """The anchored network's extra inputs: the last k tip poses relative to the anchor, the rim gap."""
     if cfg.model.action != ANCHORED:
         return None
-    rel = data.tip[data.hist[idx]] - data.anchor[idx][:, None, :]
+    rel = action_from_target(data.tip[data.hist[idx]], data.anchor[idx][:, None, :], ANCHORED)
     if tip_noise is not None:
         rel = rel + tip_noise
     return torch.cat([rel.reshape(len(idx), -1), data.rim_gap[idx][:, None]], dim=-1)
@@ -361,8 +365,11 @@ def train_bc(
     except (OSError, DemoFormatError) as err:
         raise DataError(f"data.demos {cfg.data.demos}: {err} (record demos with imrl-record)") from None
     k = cfg.model.frames
-    train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress)
-    valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress) if valid_names else None
+    heading = cfg.model.anchor_heading
+    train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress, heading)
+    valid = None
+    if valid_names:
+        valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress, heading)
     defaults = SceneDefaults.of(train)
     for part in (train, valid):
         if part is not None:

@@ -117,6 +117,12 @@ class BCModelConfig(_Strict):
         "out (false): it sees the tip's pose relative to the anchor, and those two place the scoop in the "
         "demos' bowl",
     )
+    anchor_heading: bool = Field(
+        default=False,
+        description="an anchored policy's frame turns with the scoop's heading, measured with the anchor (the drag "
+        "through the most food): tip offsets along and across it, yaw relative to it; false: the base "
+        "frame's axes and the absolute yaw",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -130,6 +136,8 @@ class BCModelConfig(_Strict):
                 f"absolute_inputs: false needs action: anchored (a {self.action!r} policy has no other input "
                 "that says where the spoon is)"
             )
+        if self.anchor_heading and self.action != "anchored":
+            raise ValueError(f"anchor_heading: true needs action: anchored (a {self.action!r} policy has no anchor)")
         return self
 
 

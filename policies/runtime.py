@@ -34,13 +34,13 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from policies.bc import ANCHORED, TIP_DIM, PolicyModel, policy_model_from, target_from_action
+from policies.bc import ANCHORED, TIP_DIM, PolicyModel, action_from_target, policy_model_from, target_from_action
 from policies.checkpoint import CheckpointError, load_model_state, read_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import resize, to_float
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.representation import RepresentationModel
-from policies.scene_anchor import ScoopAnchor, scoop_anchor
+from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
 #: an anchored policy's dish never goes lower over the estimated bowl floor than this: the
@@ -138,10 +138,13 @@ class BCRuntime:
         self.train_demos: list[str] = list(cfg.get("demos", {}).get("train", []))
         self.anchored = self.bc_cfg.model.action == ANCHORED
         self.train_radius_m = float(cfg.get("train_radius_m", 0.0))
-        self.default_anchor = ScoopAnchor(
-            point_m=np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64),
+        self.heading = self.bc_cfg.model.anchor_heading
+        point = np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64)
+        self.default_anchor = ScoopAnchor(  # no food seen: the demos' mean point, the preferred heading
+            point_m=point,
             rim_gap_m=float(cfg.get("default_rim_gap_m", 0.0)),
             xy=self.default_xy,
+            heading_rad=float(np.arctan2(point[1], point[0]) + np.deg2rad(HEADING_OFFSETS_DEG[0])),
         )
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
@@ -216,9 +219,9 @@ class BCRuntime:
             if tip_a.shape != (TIP_DIM,) or not np.isfinite(tip_a).all():
                 raise ValueError(f"an anchored policy needs the tip pose (x, y, z, pitch, yaw) at q, got {tip!r}")
             anchor = self._scoop_anchor(env_rgb, env_depth, env_camera)
-            ref = np.array([*anchor.point_m, 0.0, 0.0])
+            ref = np.array([*anchor.point_m, 0.0, anchor.heading_rad if self.heading else 0.0])
             scale = self._scale(anchor)
-            self._tip.append((tip_a - ref) / scale)
+            self._tip.append(action_from_target(tip_a, ref, ANCHORED) / scale)
             tips = [self._tip[0]] * (self.k - len(self._tip)) + list(self._tip)
             extra = torch.tensor([[*np.concatenate(tips), anchor.rim_gap_m]], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)

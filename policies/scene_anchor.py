@@ -58,6 +58,12 @@ CAVITY_ABOVE_TABLE_M = 0.001  # ... and above the table (not the table seen thro
 TOP_WINDOW_PX = 9  # the food's height is averaged over this window (about the dish's width at 128 px) [px]
 TOP_BAND_M = 0.004  # the scoop point lies where that average is within this of its highest [m]
 ROOM_M = 0.030  # ... and this far inside the bowl's wall: room for the dish behind and the drag ahead [m]
+HEADING_OFFSETS_DEG = (45.0, 25.0, 65.0, 85.0)  # drag headings off the radial line from the base, in tie order [deg]
+SWEEP_BEHIND_M, SWEEP_AHEAD_M = 0.020, 0.025  # the dish sweeps this far behind and ahead of the anchor [m]
+SWEEP_HALF_WIDTH_M = 0.015  # ... within this of that segment [m]
+HEADING_ROOM_BEHIND_M, HEADING_ROOM_AHEAD_M = 0.045, 0.035  # the free chord a heading needs (the expert's) [m]
+DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
+HEADING_MARGIN = 0.05  # a heading later in the tie order must sweep this much more food to win
 
 
 class AnchorError(ValueError):
@@ -76,6 +82,46 @@ class ScoopAnchor:
     floor_z_m: float = 0.0
     radius_m: float = 0.0
     centre_m: NDArray[np.float64] | None = None  # (2,) the bowl's centre, base frame [m]
+    heading_rad: float = 0.0  # the drag's direction in the horizontal plane, base frame [rad]
+
+
+def heading_fits(point_xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float) -> bool:
+    """Whether the dish's corridor along ``yaw`` from ``point_xy``, ``HEADING_ROOM_BEHIND_M`` behind to
+    ``HEADING_ROOM_AHEAD_M`` ahead and ``DISH_HALF_WIDTH_M`` to each side, lies inside a round bowl
+    (centre_xy, radius_m): its four corners do."""
+    u = np.array([np.cos(yaw), np.sin(yaw)])
+    n = np.array([-u[1], u[0]])
+    corners = [np.asarray(point_xy) + a * u + b * n for a in (-HEADING_ROOM_BEHIND_M, HEADING_ROOM_AHEAD_M)
+               for b in (-DISH_HALF_WIDTH_M, DISH_HALF_WIDTH_M)]
+    return bool((np.linalg.norm(np.array(corners) - centre_xy, axis=-1) <= radius_m).all())
+
+
+def scoop_heading(
+    food_xy: NDArray[np.float64],
+    food_depth: NDArray[np.float64],
+    point_xy: NDArray[np.float64],
+    centre_xy: NDArray[np.float64],
+    radius_m: float,
+) -> float:
+    """The heading [rad] of a drag from ``point_xy`` (2,) that sweeps the most food: food_xy (N, 2)
+    [m] and food_depth (N,) [m over the floor] are the food's points; centre_xy (2,) and radius_m
+    the bowl (radius 0: unknown, no room rule). Rule 7 of the module's docstring."""
+    point_xy = np.asarray(point_xy, dtype=np.float64)
+    radial = float(np.arctan2(centre_xy[1], centre_xy[0]))
+    rel = np.asarray(food_xy, dtype=np.float64) - point_xy
+    depth = np.maximum(np.asarray(food_depth, dtype=np.float64), 0.0)
+    best_yaw, best_score = radial + np.deg2rad(HEADING_OFFSETS_DEG[0]), -1.0
+    for off in HEADING_OFFSETS_DEG:
+        yaw = radial + float(np.deg2rad(off))
+        u = np.array([np.cos(yaw), np.sin(yaw)])
+        s = np.clip(rel @ u, -SWEEP_BEHIND_M, SWEEP_AHEAD_M)
+        near = np.linalg.norm(rel - s[:, None] * u, axis=-1) <= SWEEP_HALF_WIDTH_M
+        score = float(depth[near].sum())
+        if radius_m > 0.0 and not heading_fits(point_xy, yaw, centre_xy, radius_m):
+            score *= 0.5
+        if score > best_score * (1.0 + HEADING_MARGIN):
+            best_yaw, best_score = yaw, score
+    return float(np.arctan2(np.sin(best_yaw), np.cos(best_yaw)))
 
 
 def backproject(
@@ -158,5 +204,7 @@ def scoop_anchor(
     rr, cc = np.ogrid[: food.shape[0], : food.shape[1]]
     near = food & ((rr - sp.row) ** 2 + (cc - sp.col) ** 2 <= ANCHOR_RADIUS_PX**2)
     point = np.median(pts[near if near.any() else food], axis=0)
+    centre = np.asarray(centre, dtype=np.float64)
+    yaw = scoop_heading(pts[food][:, :2], z[food] - floor_z, point[:2], centre, radius)
     return ScoopAnchor(point_m=point, rim_gap_m=max(rim_z - float(point[2]), 0.0), xy=(sp.x, sp.y),
-                       floor_z_m=floor_z, radius_m=radius, centre_m=np.asarray(centre, dtype=np.float64))
+                       floor_z_m=floor_z, radius_m=radius, centre_m=centre, heading_rad=yaw)

@@ -38,6 +38,8 @@ from imrl_ctrl.sim.privileged import SimPrivileged
 from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_TIP, IKError, ik_closest
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
 from policies.geometry import EmptyMaskError, ScoopPoint, scoop_point
+from policies.scene_anchor import ScoopAnchor, scoop_anchor
+from policies.segmentation import ClassicalSegmenter
 
 DEFAULT_HEADING_OFFSET_DEG = 45.0  # preferred scoop heading off the radial line from the base [deg]
 THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop [m]
@@ -98,12 +100,21 @@ class ScriptedExpert:
     """The privileged demonstrator, behind the same Policy protocol as a learned policy."""
 
     name = "expert"
-    needs_frames = False
 
     def __init__(
-        self, policy_period_s: float = 0.1, seed: int = 0, heading_offset_deg: float = DEFAULT_HEADING_OFFSET_DEG
+        self,
+        policy_period_s: float = 0.1,
+        seed: int = 0,
+        heading_offset_deg: float = DEFAULT_HEADING_OFFSET_DEG,
+        *,
+        follow_anchor: bool = False,
     ) -> None:
         self.period_s = policy_period_s
+        # follow_anchor: scoop at the anchor and heading the anchored policy measures in the first
+        # environment frame (policies.scene_anchor), so a demo's path is exactly anchored there; its
+        # own privileged search only where that frame shows no food (demos for imrl-record)
+        self.follow_anchor = follow_anchor
+        self.needs_frames = follow_anchor
         self.heading_offset_deg = heading_offset_deg
         self.rng = np.random.default_rng(seed)
         self._plan: list[Waypoint] = []
@@ -187,21 +198,29 @@ class ScriptedExpert:
             radial + np.deg2rad(off + rng.uniform(-5.0, 5.0))
             for off in sorted(HEADING_OFFSETS_DEG, key=lambda o: abs(o - self.heading_offset_deg))
         ]
-        found = None
-        for relaxed, search_mask, need_room in (("", thick, True), ("thin_food", mask, True), ("no_room", mask, False)):
-            found = self._best_heading(
-                bowl, origin, centres, food_depth, fits0 & search_mask, search_mask, yaws, need_room
-            )
-            if found is not None:
-                self.relaxed = relaxed
-                break
-        if found is None:
-            raise EmptyMaskError("the expert cannot scoop: no food left where the spoon fits inside the bowl")
-        yaw, sp = found
+        anchor = self._measured_anchor(obs) if self.follow_anchor else None
+        if anchor is not None:  # the anchored policy's point and heading, with an operator's scatter
+            yaw = anchor.heading_rad + np.deg2rad(rng.uniform(-5.0, 5.0))
+            p_xy = np.asarray(anchor.point_m[:2], dtype=np.float64) + rng.normal(0.0, 0.002, 2)
+            self.relaxed, self.margin_relaxed = "anchor", False
+        else:
+            found = None
+            for relaxed, search_mask, need_room in (
+                ("", thick, True), ("thin_food", mask, True), ("no_room", mask, False)
+            ):
+                found = self._best_heading(
+                    bowl, origin, centres, food_depth, fits0 & search_mask, search_mask, yaws, need_room
+                )
+                if found is not None:
+                    self.relaxed = relaxed
+                    break
+            if found is None:
+                raise EmptyMaskError("the expert cannot scoop: no food left where the spoon fits inside the bowl")
+            yaw, sp = found
+            self.margin_relaxed = sp.margin_relaxed
+            p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)
         self.heading_used_deg = float(np.rad2deg(yaw - radial))
         u = heading(yaw)
-        self.margin_relaxed = sp.margin_relaxed
-        p_xy = centres[sp.row, sp.col] + rng.normal(0.0, 0.002, 2)
         drag = style.drag_len_m * rng.uniform(0.9, 1.1)
         pitch_in = np.deg2rad(style.entry_pitch_deg + rng.uniform(-3.0, 3.0))
         pitch_end = np.deg2rad(style.drag_end_pitch_deg)
@@ -285,6 +304,16 @@ class ScriptedExpert:
         self._plan = wps
         self._plan_extra_pitch(priv)
         return wps
+
+    @staticmethod
+    def _measured_anchor(obs: Observation) -> ScoopAnchor | None:
+        """The anchor the anchored policy's training computes from this scoop's first environment
+        frame (the depth as a demo stores it, float16), or None where it sees no food."""
+        f = obs.frames
+        if f is None or f.env_depth is None or f.env_camera is None:
+            raise ValueError("the expert follows the anchor only with the environment camera's RGB-D frames")
+        depth = np.asarray(f.env_depth).astype(np.float16).astype(np.float32)
+        return scoop_anchor(np.asarray(f.env), depth, f.env_camera.K, f.env_camera.T_base_cam, ClassicalSegmenter())
 
     def _plan_extra_pitch(self, priv: SimPrivileged) -> None:
         """Between waypoints too: the extra dish pitch the handle needs, sampled along the plan,

@@ -188,11 +188,29 @@ def test_z_dropout_acts_in_training_only() -> None:
     assert not torch.allclose(m.bc(*args).mixture.means, a)
 
 
+def _anchored_obs(q0: np.ndarray) -> Observation:
+    """An observation at q0 from a camera 0.5 m above (x, y) of the tip looking down, the "food" (all
+    of the image) at z 0."""
+    from imrl_ctrl.sim.planning import tip_params
+    from imrl_ctrl.types import CameraModel
+
+    tip0 = tip_params(q0)
+    K = np.array([[40.0, 0.0, 24.0], [0.0, 40.0, 24.0], [0.0, 0.0, 1.0]])
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = [tip0[0], tip0[1], 0.5]
+    img = np.full((48, 48, 3), 200, dtype=np.uint8)
+    frames = Frames(wrist=frozen_array(img[None], dtype=np.uint8), env=frozen_array(img, dtype=np.uint8),
+                    t=frozen_array([1.0]), env_depth=np.full((48, 48), 0.5, dtype=np.float32),
+                    env_camera=CameraModel(K=K, T_base_cam=T))
+    return Observation(t=1.0, q=frozen_array(q0), dq=frozen_array(np.zeros(6)), q_history=frozen_array(q0[None]),
+                       frames=frames)
+
+
 def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_targets(tmp_path: Path) -> None:
     """The anchored runtime's tip pose is the anchor (measured from depth) plus the mixture's offset,
     and the adapter's joint target puts the tip there (FK of the IK)."""
     from imrl_ctrl.sim.planning import tip_params
-    from imrl_ctrl.types import CameraModel
 
     bc = BCTrainConfig.model_validate({"model": {"action": "anchored"}})
     m = _model(bc)
@@ -206,17 +224,9 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
     policy, _ = make_policy(str(folder), 10.0, 0)
     assert isinstance(policy, LearnedPolicy)
-    # a camera 0.5 m above (x, y) of the tip looking down; the "food" (all of the image) at z 0
-    K = np.array([[40.0, 0.0, 24.0], [0.0, 40.0, 24.0], [0.0, 0.0, 1.0]])
-    T = np.eye(4)
-    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[:3, 3] = [tip0[0], tip0[1], 0.5]
-    img = np.full((48, 48, 3), 200, dtype=np.uint8)
-    frames = Frames(wrist=frozen_array(img[None], dtype=np.uint8), env=frozen_array(img, dtype=np.uint8),
-                    t=frozen_array([1.0]), env_depth=np.full((48, 48), 0.5, dtype=np.float32),
-                    env_camera=CameraModel(K=K, T_base_cam=T))
-    obs = Observation(t=1.0, q=frozen_array(q0), dq=frozen_array(np.zeros(6)), q_history=frozen_array(q0[None]),
-                      frames=frames)
+    obs = _anchored_obs(q0)
+    frames = obs.frames
+    assert frames is not None
     policy.reset(seed=0)
     target = policy.act(obs)
     assert target is not None
@@ -253,6 +263,56 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     with pytest.raises(ValueError, match="depth"):
         policy.act(Observation(t=1.0, q=obs.q, dq=obs.dq, q_history=obs.q_history, frames=no_depth))
 
+
+
+def test_an_anchored_frame_that_turns_with_the_heading_puts_the_offset_along_it(tmp_path: Path) -> None:
+    """anchor_heading: the mixture's x offset lies along the scoop's measured heading and its yaw is
+    relative to it; the transform and its inverse agree on numpy and torch, and a heading of 0 is the
+    base frame's offset (the policies trained before the option)."""
+    from policies.bc import ANCHORED, action_from_target, target_from_action
+
+    rng = np.random.default_rng(0)
+    tips = np.concatenate([rng.normal(0, 0.05, (9, 3)), rng.uniform(-3.0, 3.0, (9, 2))], axis=1)
+    refs = np.concatenate([rng.normal(0, 0.05, (9, 3)), np.zeros((9, 1)), rng.uniform(-3.0, 3.0, (9, 1))], axis=1)
+    a = action_from_target(tips, refs, ANCHORED)
+    assert np.abs(a[:, 4]).max() <= np.pi  # the yaw relative to the heading, wrapped
+    back = target_from_action(a, refs, ANCHORED)
+    np.testing.assert_allclose(back[:, :4], tips[:, :4], atol=1e-12)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (back[:, 4] - tips[:, 4]))), 0.0, atol=1e-12)
+    np.testing.assert_allclose(action_from_target(torch.tensor(tips), torch.tensor(refs), ANCHORED).numpy(), a)
+    flat = refs.copy()
+    flat[:, 4] = 0.0
+    np.testing.assert_allclose(action_from_target(tips, flat, ANCHORED)[:, :4], (tips - flat)[:, :4])
+    # along a heading of 90 deg, 1 cm ahead is +y in the base frame
+    north = np.array([0.0, 0.0, 0.0, 0.0, np.pi / 2])
+    ahead = target_from_action(np.array([0.01, 0.0, 0.0, 0.0, 0.0]), north, ANCHORED)
+    np.testing.assert_allclose(ahead, [0.0, 0.01, 0.0, 0.0, np.pi / 2], atol=1e-12)
+    with pytest.raises(ValueError, match="anchor_heading"):
+        BCModelConfig.model_validate({"action": "delta", "anchor_heading": True})
+
+    from imrl_ctrl.sim.planning import tip_params
+
+    bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "anchor_heading": True}})
+    m = _model(bc)
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    tip0 = tip_params(q0)
+    with torch.no_grad():  # 2 cm ahead along the heading, the yaw 0.1 rad off it
+        m.bc.act_mean.copy_(torch.tensor([0.02, 0.0, tip0[2], tip0[3], 0.1], dtype=torch.float32))
+        m.bc.act_std.fill_(1e-6)
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
+    rt = load_runtime(folder)
+    obs = _anchored_obs(q0)
+    rt.reset(seed=0)
+    lp = LearnedPolicy(rt, "x")
+    out = rt.act(t=1.0, **lp.runtime_inputs(obs))
+    anchor = rt.anchor
+    assert anchor is not None and out.tip_target is not None
+    h = anchor.heading_rad
+    assert h != 0.0
+    want_xy = anchor.point_m[:2] + 0.02 * np.array([np.cos(h), np.sin(h)])
+    np.testing.assert_allclose(out.tip_target[:2], want_xy, atol=1e-4)
+    assert out.tip_target[4] == pytest.approx(np.angle(np.exp(1j * (h + 0.1))), abs=1e-4)
 
 
 def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_scoop_point() -> None:

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from policies.scene_anchor import AnchorError, backproject, scoop_anchor
+from policies.scene_anchor import (
+    HEADING_OFFSETS_DEG,
+    AnchorError,
+    backproject,
+    heading_fits,
+    scoop_anchor,
+    scoop_heading,
+)
 
 SIZE = 64
 F_PX = 60.0
@@ -111,3 +118,41 @@ def test_where_the_segmenter_misses_the_food_what_fills_the_bowl_is_the_food() -
     a = scoop_anchor(np.zeros((SIZE, SIZE, 3), np.uint8), depth, K, T, _MaskSegmenter(mask))
     assert a is not None and a.point_m[2] == pytest.approx(0.03, abs=1e-6)
     assert np.hypot(*a.point_m[:2]) < 0.01, "the interior point of the bowl's cavity, not of the four pixels"
+
+
+def _grid(centre: tuple[float, float], radius: float) -> NDArray[np.float64]:
+    """Food points on a 2 mm grid over a disc of ``radius`` around ``centre`` (base frame) [m]."""
+    a = np.arange(-radius, radius + 1e-9, 0.002)
+    xy = np.stack(np.meshgrid(a, a), -1).reshape(-1, 2)
+    return xy[np.linalg.norm(xy, axis=-1) <= radius] + np.asarray(centre)
+
+
+def test_the_heading_drags_through_the_food_not_across_the_last_scoops_hole() -> None:
+    centre = np.array([0.15, -0.29])
+    radial = np.arctan2(centre[1], centre[0])
+    xy = _grid(tuple(centre), 0.055)
+    yaws = radial + np.deg2rad(np.array(HEADING_OFFSETS_DEG))
+    # a uniform bowl: the headings sweep about the same food, so the tie goes to 45 deg off radial
+    assert scoop_heading(xy, np.full(len(xy), 0.02), centre, centre, 0.058) == pytest.approx(yaws[0])
+    # the last scoop's hole ahead of the anchor along 45 deg: the drag goes another way
+    u45 = np.array([np.cos(yaws[0]), np.sin(yaws[0])])
+    hole = np.where(np.linalg.norm(xy - (centre + 0.02 * u45), axis=-1) < 0.015, 0.0, 0.02)
+    assert abs(scoop_heading(xy, hole, centre, centre, 0.058) - yaws[0]) > np.deg2rad(15.0)
+    # thin food everywhere and a heap 24 mm ahead along 85 deg: a drag near it (65 or 85 deg)
+    u85 = np.array([np.cos(yaws[3]), np.sin(yaws[3])])
+    heap = np.where(np.linalg.norm(xy - (centre + 0.024 * u85), axis=-1) < 0.005, 0.03, 0.002)
+    got = scoop_heading(xy, heap, centre, centre, 0.058)
+    assert got == pytest.approx(yaws[2]) or got == pytest.approx(yaws[3])
+
+
+def test_a_heading_whose_drag_would_leave_the_bowl_loses_to_one_that_fits() -> None:
+    centre = np.array([0.15, -0.29])
+    radial = np.arctan2(centre[1], centre[0])
+    xy = _grid(tuple(centre), 0.055)
+    depth = np.full(len(xy), 0.02)
+    point = centre + np.array([0.0, 0.02])  # here only the drag 85 deg off radial fits inside the wall
+    assert not heading_fits(point, radial + np.deg2rad(45.0), centre, 0.058)
+    assert heading_fits(point, radial + np.deg2rad(85.0), centre, 0.058)
+    assert scoop_heading(xy, depth, point, centre, 0.058) == pytest.approx(radial + np.deg2rad(85.0))
+    # with no bowl outline (radius 0) there is no room rule, and the tie goes to 45 deg again
+    assert scoop_heading(xy, depth, point, centre, 0.0) == pytest.approx(radial + np.deg2rad(45.0))

@@ -26,6 +26,16 @@ per scoop, from the first environment frame, with nothing but the camera:
    for the drag), only there is searched for the scoop point: a partly emptied bowl is scooped
    where food is left, not in the last scoop's hole nor against its wall. Where that leaves no
    food the rules are dropped in turn: the highest, then the thick, then the room rule.
+7. The heading: the scoop drags the dish away from the robot base, ``HEADING_OFFSETS_DEG`` off
+   the radial line through the bowl's centre (the expert's rule), and the point and the heading
+   are chosen together, as the expert chooses them: for each heading, the interior point of the
+   search region (rule 6) among the pixels from which the dish's corridor along it (the expert's
+   ``HEADING_ROOM_BEHIND_M`` behind, ``HEADING_ROOM_AHEAD_M`` ahead) lies inside the bowl; of
+   those, the heading whose drag sweeps the most food (the food's height over the floor, summed
+   over the dish's corridor) wins. One within ``HEADING_MARGIN`` of another ties, and ties go to
+   the offset nearest 45 deg. A partly emptied bowl is scooped through food, not across the hole
+   the last scoop left. Where no heading fits anywhere (a small bowl), the point comes first and
+   the heading that sweeps the most from it follows, halved where its drag would leave the bowl.
 
 Pure numpy: the runtime and the training data compute it the same way from the same arrays.
 """
@@ -38,7 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
+from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, ScoopPoint, scoop_point
 from policies.segmentation import Segmenter
 
 ANCHOR_RADIUS_PX = 3  # food pixels this near the scoop pixel give the anchor's 3-D point [px]
@@ -85,15 +95,43 @@ class ScoopAnchor:
     heading_rad: float = 0.0  # the drag's direction in the horizontal plane, base frame [rad]
 
 
-def heading_fits(point_xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float) -> bool:
-    """Whether the dish's corridor along ``yaw`` from ``point_xy``, ``HEADING_ROOM_BEHIND_M`` behind to
-    ``HEADING_ROOM_AHEAD_M`` ahead and ``DISH_HALF_WIDTH_M`` to each side, lies inside a round bowl
-    (centre_xy, radius_m): its four corners do."""
+def _corners_inside(
+    xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float
+) -> NDArray[np.bool_]:
+    """For points xy (..., 2): whether the dish's corridor along ``yaw`` from each,
+    ``HEADING_ROOM_BEHIND_M`` behind to ``HEADING_ROOM_AHEAD_M`` ahead and ``DISH_HALF_WIDTH_M`` to
+    each side, lies inside a round bowl (centre_xy, radius_m): its four corners do."""
     u = np.array([np.cos(yaw), np.sin(yaw)])
     n = np.array([-u[1], u[0]])
-    corners = [np.asarray(point_xy) + a * u + b * n for a in (-HEADING_ROOM_BEHIND_M, HEADING_ROOM_AHEAD_M)
-               for b in (-DISH_HALF_WIDTH_M, DISH_HALF_WIDTH_M)]
-    return bool((np.linalg.norm(np.array(corners) - centre_xy, axis=-1) <= radius_m).all())
+    ok = np.ones(np.shape(xy)[:-1], dtype=bool)
+    for a in (-HEADING_ROOM_BEHIND_M, HEADING_ROOM_AHEAD_M):
+        for b in (-DISH_HALF_WIDTH_M, DISH_HALF_WIDTH_M):
+            ok &= np.linalg.norm(np.asarray(xy) + a * u + b * n - centre_xy, axis=-1) <= radius_m
+    return ok
+
+
+def heading_fits(point_xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float) -> bool:
+    """Whether the dish's corridor along ``yaw`` from ``point_xy`` (2,) lies inside a round bowl."""
+    return bool(_corners_inside(np.asarray(point_xy, dtype=np.float64), yaw, centre_xy, radius_m))
+
+
+def _swept(rel: NDArray[np.float64], depth: NDArray[np.float64], yaw: float) -> float:
+    """The food a drag along ``yaw`` sweeps: the depth (N,) of the food points at rel (N, 2) from the
+    anchor within ``SWEEP_HALF_WIDTH_M`` of the segment from ``SWEEP_BEHIND_M`` behind it to
+    ``SWEEP_AHEAD_M`` ahead, summed."""
+    u = np.array([np.cos(yaw), np.sin(yaw)])
+    s = np.clip(rel @ u, -SWEEP_BEHIND_M, SWEEP_AHEAD_M)
+    return float(depth[np.linalg.norm(rel - s[:, None] * u, axis=-1) <= SWEEP_HALF_WIDTH_M].sum())
+
+
+def _headings(centre_xy: NDArray[np.float64]) -> list[float]:
+    """The candidate headings [rad], in tie order."""
+    radial = float(np.arctan2(centre_xy[1], centre_xy[0]))
+    return [radial + float(np.deg2rad(off)) for off in HEADING_OFFSETS_DEG]
+
+
+def _wrap_yaw(yaw: float) -> float:
+    return float(np.arctan2(np.sin(yaw), np.cos(yaw)))
 
 
 def scoop_heading(
@@ -106,22 +144,54 @@ def scoop_heading(
     """The heading [rad] of a drag from ``point_xy`` (2,) that sweeps the most food: food_xy (N, 2)
     [m] and food_depth (N,) [m over the floor] are the food's points; centre_xy (2,) and radius_m
     the bowl (radius 0: unknown, no room rule). Rule 7 of the module's docstring."""
-    point_xy = np.asarray(point_xy, dtype=np.float64)
-    radial = float(np.arctan2(centre_xy[1], centre_xy[0]))
-    rel = np.asarray(food_xy, dtype=np.float64) - point_xy
+    rel = np.asarray(food_xy, dtype=np.float64) - np.asarray(point_xy, dtype=np.float64)
     depth = np.maximum(np.asarray(food_depth, dtype=np.float64), 0.0)
-    best_yaw, best_score = radial + np.deg2rad(HEADING_OFFSETS_DEG[0]), -1.0
-    for off in HEADING_OFFSETS_DEG:
-        yaw = radial + float(np.deg2rad(off))
-        u = np.array([np.cos(yaw), np.sin(yaw)])
-        s = np.clip(rel @ u, -SWEEP_BEHIND_M, SWEEP_AHEAD_M)
-        near = np.linalg.norm(rel - s[:, None] * u, axis=-1) <= SWEEP_HALF_WIDTH_M
-        score = float(depth[near].sum())
+    yaws = _headings(centre_xy)
+    best_yaw, best_score = yaws[0], -1.0
+    for yaw in yaws:
+        score = _swept(rel, depth, yaw)
         if radius_m > 0.0 and not heading_fits(point_xy, yaw, centre_xy, radius_m):
             score *= 0.5
         if score > best_score * (1.0 + HEADING_MARGIN):
             best_yaw, best_score = yaw, score
-    return float(np.arctan2(np.sin(best_yaw), np.cos(best_yaw)))
+    return _wrap_yaw(best_yaw)
+
+
+def _surface_point(food: NDArray[np.bool_], pts: NDArray[np.float64], sp: ScoopPoint) -> NDArray[np.float64]:
+    """The 3-D point on the food at the scoop pixel: the median of the food pixels within
+    ``ANCHOR_RADIUS_PX`` of it."""
+    rr, cc = np.ogrid[: food.shape[0], : food.shape[1]]
+    near = food & ((rr - sp.row) ** 2 + (cc - sp.col) ** 2 <= ANCHOR_RADIUS_PX**2)
+    return np.asarray(np.median(pts[near if near.any() else food], axis=0), dtype=np.float64)
+
+
+def _point_and_heading(
+    food: NDArray[np.bool_],
+    pts: NDArray[np.float64],
+    food_xy: NDArray[np.float64],
+    food_depth: NDArray[np.float64],
+    centre: NDArray[np.float64],
+    radius: float,
+    regions: tuple[NDArray[np.bool_], ...],
+) -> tuple[ScoopPoint, NDArray[np.float64], float] | None:
+    """The expert's search on the camera's data: for each heading, the interior point of the first
+    region whose pixels leave the dish's corridor along it inside the bowl; of those, the heading
+    whose drag sweeps the most food (``HEADING_MARGIN`` ties, in tie order). The next region only
+    where no heading fits in this one; None where none fits anywhere."""
+    for region in regions:
+        best: tuple[float, ScoopPoint, NDArray[np.float64], float] | None = None
+        for yaw in _headings(centre):
+            cand = region & _corners_inside(pts[..., :2], yaw, centre, radius)
+            if not cand.any():
+                continue
+            sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX, valid=cand)
+            point = _surface_point(food, pts, sp)
+            score = _swept(food_xy - point[:2], food_depth, yaw)
+            if best is None or score > best[0] * (1.0 + HEADING_MARGIN):
+                best = (score, sp, point, _wrap_yaw(yaw))
+        if best is not None:
+            return best[1], best[2], best[3]
+    return None
 
 
 def backproject(
@@ -194,17 +264,22 @@ def scoop_anchor(
     room = np.linalg.norm(pts[..., :2] - centre, axis=-1) <= radius - ROOM_M if radius > 0.0 else food
     fits = thick & room if (thick & room).any() else thick
     top = fits & (mean_z >= float(mean_z[fits].max()) - TOP_BAND_M) if fits.any() else fits
-    for region in (top, thick & room, food & room, thick, food):
-        if region.any():
-            break
-    try:
-        sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX, valid=region)
-    except EmptyMaskError:
-        return None
-    rr, cc = np.ogrid[: food.shape[0], : food.shape[1]]
-    near = food & ((rr - sp.row) ** 2 + (cc - sp.col) ** 2 <= ANCHOR_RADIUS_PX**2)
-    point = np.median(pts[near if near.any() else food], axis=0)
     centre = np.asarray(centre, dtype=np.float64)
-    yaw = scoop_heading(pts[food][:, :2], z[food] - floor_z, point[:2], centre, radius)
+    food_xy, food_depth = pts[food][:, :2], np.maximum(z[food] - floor_z, 0.0)
+    found = None
+    if radius > 0.0:  # the point and the heading together: a drag through food that fits the bowl
+        found = _point_and_heading(food, pts, food_xy, food_depth, centre, radius, (top, thick & room, food & room))
+    if found is None:  # no heading fits anywhere the rules allow: the point first, then its heading
+        for region in (top, thick & room, food & room, thick, food):
+            if region.any():
+                break
+        try:
+            sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX, valid=region)
+        except EmptyMaskError:
+            return None
+        point = _surface_point(food, pts, sp)
+        yaw = scoop_heading(food_xy, food_depth, point[:2], centre, radius)
+    else:
+        sp, point, yaw = found
     return ScoopAnchor(point_m=point, rim_gap_m=max(rim_z - float(point[2]), 0.0), xy=(sp.x, sp.y),
                        floor_z_m=floor_z, radius_m=radius, centre_m=centre, heading_rad=yaw)

@@ -14,6 +14,7 @@ from imrl_ctrl.policy_factory import EXPERT_ANCHORED, make_policy
 from imrl_ctrl.sim.expert import ScriptedExpert
 from imrl_ctrl.sim.scene import SceneSpec, World
 from imrl_ctrl.types import Observation
+from policies.scene_anchor import heading_fits
 
 pytestmark = pytest.mark.sim
 
@@ -31,7 +32,10 @@ def test_the_anchor_following_expert_scoops_at_the_measured_anchor_along_its_hea
     policy, desc = make_policy(EXPERT_ANCHORED, 10.0, 0)
     assert isinstance(policy, ScriptedExpert) and policy.needs_frames and "anchor" in desc
     anchor = policy._measured_anchor(obs)
-    assert anchor is not None
+    assert anchor is not None and anchor.centre_m is not None
+    assert heading_fits(anchor.point_m[:2], anchor.heading_rad, anchor.centre_m, anchor.radius_m), (
+        "the fresh bowl has room for the drag: the point and heading are chosen so that it fits"
+    )
     plan = policy._plan_scoop(obs, obs.privileged)
     assert policy.plan_info["search"] == "anchor"
     point = np.asarray(policy.plan_info["scoop_point_xy_m"])

@@ -50,6 +50,11 @@ FLOOR_CLEARANCE_M = 0.010
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
 #: and a little [m]
 WALL_CLEARANCE_M = 0.02
+#: where the dish's back is no higher than this over the rim (its 7 mm wall and a margin), it stays
+#: this far inside the estimated wall: the demonstrations' backs do (at least 9.9 mm in the seen
+#: bowl, at any height up to 15 mm over the rim) [m]
+BACK_RIM_MARGIN_M = 0.015
+BACK_WALL_CLEARANCE_M = 0.010
 #: the dish's length from its tip to its back (``imrl_ctrl.sim.robot.DISH_TIP_FROM_BACK_M``) [m]
 DISH_LENGTH_M = 0.0445
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
@@ -247,16 +252,34 @@ class BCRuntime:
             # the dish's lowest point (its back, when tipped up) stays FLOOR_CLEARANCE_M over the floor
             low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
             tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
-            # below the rim, the tip keeps the dish's half width and a margin from the wall
-            rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
-            if anchor.centre_m is not None and anchor.radius_m > WALL_CLEARANCE_M and tip_target[2] < rim_z:
-                off = tip_target[:2] - anchor.centre_m
-                d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
-                if d > room:
-                    tip_target[:2] = anchor.centre_m + off * (room / d)
+            self._keep_inside_wall(tip_target, anchor)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
+
+
+    @staticmethod
+    def _keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> None:
+        """Keep the dish inside the estimated wall (in place): where the dish's back is no higher than
+        ``BACK_RIM_MARGIN_M`` over the rim, the whole dish moves toward the bowl's centre until its back
+        is ``BACK_WALL_CLEARANCE_M`` inside the wall (the expert's entry moves forward until the spoon
+        clears, the demos' backs stay 10 mm inside); then, below the rim, the tip keeps the dish's half
+        width and a margin from the wall."""
+        if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
+            return
+        rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
+        pitch, yaw = float(tip_target[3]), float(tip_target[4])
+        if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
+            back = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * np.array([np.cos(yaw), np.sin(yaw)])
+            off = back - anchor.centre_m
+            d, room = float(np.linalg.norm(off)), anchor.radius_m - BACK_WALL_CLEARANCE_M
+            if d > room:
+                tip_target[:2] += off * (room / d - 1.0)
+        if tip_target[2] < rim_z:
+            off = tip_target[:2] - anchor.centre_m
+            d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
+            if d > room:
+                tip_target[:2] = anchor.centre_m + off * (room / d)
 
 
 def load_runtime(folder: str | Path = BUNDLED_POLICY, *, sample: bool = False, seed: int = 0) -> BCRuntime:

@@ -55,6 +55,8 @@ bc:
     time_input: true           # time since the scoop's first step
     absolute_inputs: false     # no joint positions or image-space scoop point: the tip's pose relative to the anchor
                                # says where the spoon is (both place the scoop in the demos' bowl)
+    anchor_heading: true       # the anchor's frame turns with the scoop's heading (the drag through the most food,
+                               # measured with the anchor; the demos' expert scoops at that anchor and heading)
     z_dropout: 0.8             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
                                # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5); 0.8 and no
                                # absolute inputs were chosen on that config (README: the learned policy)

@@ -349,3 +349,45 @@ def test_a_tip_pose_beyond_reach_moves_the_tip_part_of_the_way_toward_it() -> No
     np.testing.assert_allclose(reached[[0, 1, 3, 4]], tip0[[0, 1, 3, 4]], atol=1e-6)
     nowhere = tip0 + np.array([0.0, 0.0, 1e6, 0.0, 0.0])
     assert np.array_equal(adapter._toward(nowhere, q0), q0) and adapter.ik_holds == 1
+
+
+def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
+    """Below the rim the tip keeps WALL_CLEARANCE_M from the wall; where the dish's back is no higher
+    than BACK_RIM_MARGIN_M over the rim, the whole dish moves toward the centre until its back is
+    BACK_WALL_CLEARANCE_M inside (a smaller bowl than the demos': the back met the rim and the layer
+    braked every plan). Higher up nothing changes."""
+    from policies.runtime import (
+        BACK_RIM_MARGIN_M,
+        BACK_WALL_CLEARANCE_M,
+        DISH_LENGTH_M,
+        WALL_CLEARANCE_M,
+    )
+    from policies.scene_anchor import ScoopAnchor
+
+    c = np.array([0.15, -0.30])
+    anchor = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.03]), rim_gap_m=0.04, xy=(0.5, 0.5), floor_z_m=0.006,
+                         radius_m=0.058, centre_m=c)
+    rim_z = 0.07
+
+    def back(t: np.ndarray) -> np.ndarray:
+        return t[:2] - DISH_LENGTH_M * np.cos(t[3]) * np.array([np.cos(t[4]), np.sin(t[4])])
+
+    inside = np.array([c[0] + 0.01, c[1], 0.05, 0.3, 0.0])  # heading +x: the back 32 mm behind the centre
+    t = inside.copy()
+    BCRuntime._keep_inside_wall(t, anchor)
+    np.testing.assert_array_equal(t, inside)
+    near_wall = np.array([c[0] - 0.01, c[1], 0.05, 0.3, 0.0])  # the back 52.5 mm out, the wall at 58
+    t = near_wall.copy()
+    BCRuntime._keep_inside_wall(t, anchor)
+    assert np.linalg.norm(back(t) - c) == pytest.approx(0.058 - BACK_WALL_CLEARANCE_M, abs=1e-9)
+    np.testing.assert_array_equal(t[2:], near_wall[2:])  # the height and orientation are kept
+    assert t[0] > near_wall[0]  # moved toward the centre
+    high = near_wall.copy()
+    high[2] = rim_z + BACK_RIM_MARGIN_M + 0.001  # the back over the rim's margin: free to pass over it
+    t = high.copy()
+    BCRuntime._keep_inside_wall(t, anchor)
+    np.testing.assert_array_equal(t, high)
+    tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])  # tipped up, the tip 50 mm out below the rim
+    t = tip_out.copy()
+    BCRuntime._keep_inside_wall(t, anchor)
+    assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)

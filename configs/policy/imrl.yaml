@@ -75,8 +75,8 @@ bc:
     seed: 0
     threads: 1
   data:
-    demos: data/demos.hdf5     # imrl-record: 30 bowls (white_circular x cereal, jello, water) x 2 sequential scoops
+    demos: data/demos.hdf5     # imrl-record: 30 bowls (white_circular x cereal, jello, water) x 3 sequential scoops
     train_filter: train
     valid_filter: valid
-    success_only: true         # the expert's 3 unsuccessful training demos are left out (51 of 54 train)
+    success_only: true         # the expert's 9 unsuccessful training demos are left out (72 of 81 train)
   storage: fp16                # the deployable checkpoint's weights (the model is rounded to it before evaluation)

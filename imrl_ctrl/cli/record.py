@@ -1,6 +1,6 @@
 """``imrl-record``: record demonstrations through the executor into an HDF5 file (robomimic layout).
 
-imrl-record [--config NAME|PATH] [--out PATH] [--policy expert] [--overwrite] [--smoke]
+imrl-record [--config NAME|PATH] [--out PATH] [--policy expert_anchored|expert] [--overwrite] [--smoke]
             [--engine local|ray] [--ray-address ADDR] [--workers N]
 
 Each demo is one scoop, run through the full executor and safety layer on simulated time
@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-record", description="Record scooping demonstrations to HDF5.")
     p.add_argument("--config", default="default", help="record config: a name in configs/record/ or a YAML path")
     p.add_argument("--out", type=Path, help="output HDF5 file (default: the config's out, data/demos.hdf5)")
-    p.add_argument("--policy", help="the demonstrating policy (default: the config's, 'expert')")
+    p.add_argument("--policy", help="the demonstrating policy (default: the config's, 'expert_anchored')")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument(
         "--smoke", action="store_true", help=f"1 demo per food at 64 px, to {SMOKE_OUT} unless --out (for tests)"

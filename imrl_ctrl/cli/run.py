@@ -1,7 +1,7 @@
 """``imrl-run``: scooping episodes end to end, with the paper's metrics.
 
 imrl-run --backend sim|ur [--host H] [--rtde NAME|PATH] [--move-home]
-         [--policy bundled|expert|PATH] [--sample] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
+         [--policy bundled|expert|expert_anchored|PATH] [--sample] [--bowl NAME|PATH] [--food NAME|PATH] [--fill F]
          [--scoops N] [--seed S] [--realtime] [--out DIR] [--config NAME|PATH]
          [--record PATH [--overwrite]]
 """
@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         help="'bundled' (the trained IMRL policy shipped in the package; the default), 'expert' (scripted "
-        "demonstrator) or a policy folder imrl-train wrote (OUT/bc/policy)",
+        "demonstrator), 'expert_anchored' (the demonstrator scooping at the anchor the anchored policy "
+        "measures) or a policy folder imrl-train wrote (OUT/bc/policy)",
     )
     p.add_argument("--sample", action="store_true", help="a learned policy samples its mixture (seeded)")
     p.add_argument("--bowl", help="bowl name in configs/bowls/ or a YAML path")

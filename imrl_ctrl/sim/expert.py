@@ -21,6 +21,11 @@ It reads the simulator's ground truth (``Observation.privileged``), never the im
 
 Seeded variability (entry offset, depth, pitch, direction, timing) makes the demonstrations
 differ like a teleoperator's do.
+
+``follow_anchor=True`` (the ``expert_anchored`` policy, ``imrl-record``'s): steps 1-2 are replaced by
+the anchor and heading the anchored policy measures in the scoop's first environment frame
+(``policies.scene_anchor``), so every demo scoops exactly where training anchors it; the rest is
+planned from the ground truth as above.
 """
 
 from __future__ import annotations

@@ -169,7 +169,13 @@ def test_imrl_profile_writes_its_distributions_and_plots(tmp_path: Path) -> None
     for key in ("servo_tick_us", "lateness_ms", "certify_ms", "reaction_ms", "act_ms"):
         s = prof[key]
         assert s["n"] > 0 and s["p50"] <= s["p99"] <= s["p999"] <= s["max"], (key, s)
-    assert prof["ticks"] > 1000 and prof["backend"] == "sim" and prof["stress"] == 0
+    # the servo loop ran at its rate for the time it ran (the run's warm-up, the servo process's start
+    # and the policy's first step, comes out of the 3 s; on a slow day it was 1.2 s)
+    from imrl_ctrl.config import load_run
+
+    hz = load_run().executor.servo_hz
+    assert prof["duration_s"] > 1.0 and prof["ticks"] >= 0.9 * hz * prof["duration_s"], prof
+    assert prof["backend"] == "sim" and prof["stress"] == 0
     assert 0.0 <= prof["missed_deadline_fraction"] < 1.0 and prof["safety"] == "default"
     assert {"ruckig calculate + sample", "fcl_collide", "mj_kinematics"} <= set(prof["bare_us"])
     assert "| servo tick lateness |" in (out / "profile.md").read_text()

@@ -178,10 +178,11 @@ def _point_and_heading(
     region whose pixels leave the dish's corridor along it inside the bowl; of those, the heading
     whose drag sweeps the most food (``HEADING_MARGIN`` ties, in tie order). The next region only
     where no heading fits in this one; None where none fits anywhere."""
+    fits = [(yaw, _corners_inside(pts[..., :2], yaw, centre, radius)) for yaw in _headings(centre)]  # once
     for region in regions:
         best: tuple[float, ScoopPoint, NDArray[np.float64], float] | None = None
-        for yaw in _headings(centre):
-            cand = region & _corners_inside(pts[..., :2], yaw, centre, radius)
+        for yaw, inside in fits:
+            cand = region & inside
             if not cand.any():
                 continue
             sp = scoop_point(food, r=SCOOP_POINT_R_PX, m=SCOOP_POINT_M_PX, valid=cand)

@@ -12,7 +12,7 @@ import numpy as np
 
 from imrl_ctrl.config import ConfigError
 from imrl_ctrl.sim.expert import MAX_IK_STEP_RAD, ScriptedExpert
-from imrl_ctrl.sim.planning import joints_for_tip, tip_params
+from imrl_ctrl.sim.planning import heading, joints_for_tip, spoon_points, tip_params, tip_pose
 from imrl_ctrl.sim.robot import IKError
 from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 
@@ -20,6 +20,51 @@ from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
 EXPERT_ANCHORED = "expert_anchored"
 #: where the tip pose has no IK solution on the branch, these fractions of the way there are tried
 IK_FRACTIONS = (1.0, 0.5, 0.25, 0.125)
+#: the handle bound: where the handle or wrist would come within HANDLE_CLEARANCE_M of the estimated
+#: rim, the dish is tipped further down in steps of HANDLE_PITCH_STEP_RAD, at most HANDLE_PITCH_MAX_RAD
+#: more (the expert's rule, on the bowl as the camera estimates it: round, its wall top this wide).
+#: The clearance is the layer's certified margin (1 mm and the 1.5 mm tracking envelope) and a
+#: little, not the expert's 6 mm: the estimated radius is 1.6 mm short in the seen bowl, and at 6 mm
+#: the bound tipped demonstrated poses at the floor, which the policy then held instead of lifting
+HANDLE_CLEARANCE_M = 0.004
+HANDLE_PITCH_STEP_RAD = float(np.deg2rad(1.5))
+HANDLE_PITCH_MAX_RAD = float(np.deg2rad(45.0))
+RIM_TOP_WIDTH_M = 0.01
+#: the extra pitch goes away at most this fast per target, so the handle does not drop back onto
+#: the rim the moment it clears it, and the joints never reverse within one tick [rad]
+HANDLE_PITCH_RELEASE_RAD = float(np.deg2rad(1.5))
+
+
+def rim_clearance(pts: Any, radii: Any, centre_xy: Any, radius_m: float, rim_z_m: float) -> float:
+    """Smallest distance [m] from spheres (pts (n, 3) [m], radii (n,) [m]) to a round bowl's wall as
+    a perception estimate gives it (centre_xy (2,) [m], the inner radius at the rim [m], the rim's
+    height [m]): its top ``RIM_TOP_WIDTH_M`` wide, vertical below it. Negative where one meets it."""
+    p = np.asarray(pts, dtype=np.float64)
+    d = np.linalg.norm(p[:, :2] - np.asarray(centre_xy, dtype=np.float64), axis=1)
+    inner, outer = radius_m - d, d - radius_m - RIM_TOP_WIDTH_M  # > 0: over the cavity, outside the bowl
+    gap = np.maximum(np.maximum(inner, outer), 0.0)  # horizontal distance to the wall top
+    above = np.hypot(gap, p[:, 2] - rim_z_m)
+    below = np.where(inner > 0.0, inner, np.where(outer > 0.0, outer, -np.minimum(-inner, -outer)))
+    return float(np.min(np.where(p[:, 2] >= rim_z_m, above, below) - np.asarray(radii, dtype=np.float64)))
+
+
+def handle_safe_pitch(tip: Any, centre_xy: Any, radius_m: float, rim_z_m: float) -> float:
+    """The dish pitch [rad] for the tip pose ``tip`` (x, y, z, pitch, yaw) at which the handle and
+    wrist keep ``HANDLE_CLEARANCE_M`` from the estimated rim: its own pitch where they do, else tipped
+    further down (the tip stays put, the handle steepens and rises) one step at a time, at most
+    ``HANDLE_PITCH_MAX_RAD`` more; where none of those keeps it, the one that keeps the most (the
+    safety layer still certifies the motion). The scripted expert's rule, on the bowl as perceived."""
+    x, y, z, pitch, yaw = (float(v) for v in tip)
+    u, p = heading(yaw), np.array([x, y, z])
+    best, best_clear = pitch, -np.inf
+    for k in range(round(HANDLE_PITCH_MAX_RAD / HANDLE_PITCH_STEP_RAD) + 1):
+        pk = pitch + k * HANDLE_PITCH_STEP_RAD
+        clear = rim_clearance(*spoon_points(tip_pose(p, u, pk), "handle"), centre_xy, radius_m, rim_z_m)
+        if clear >= HANDLE_CLEARANCE_M:
+            return pk
+        if clear > best_clear:
+            best, best_clear = pk, clear
+    return best
 
 
 class PolicySpecError(ConfigError):
@@ -43,11 +88,15 @@ class LearnedPolicy:
         self.name = name
         self.last_progress = 0.0
         self.ik_holds = 0  # anchored: steps whose tip pose had no IK solution on the branch
+        self.handle_pitch_max_deg = 0.0  # anchored: the most the handle bound tipped the dish this scoop
         self._q_last: Any = None
+        self._extra_pitch = 0.0
 
     def reset(self, *, seed: int | None = None) -> None:
         self.runtime.reset(seed=seed)
         self._q_last = None
+        self._extra_pitch = 0.0
+        self.handle_pitch_max_deg = 0.0
 
     def runtime_inputs(self, obs: Observation) -> dict[str, Any]:
         """What ``BCRuntime.act`` takes from an observation, except the time."""
@@ -66,11 +115,26 @@ class LearnedPolicy:
         self.last_progress = a.progress
         if a.tip_target is not None:
             q_near = self._q_last if self._q_last is not None else obs.q
-            q = self._toward(a.tip_target, q_near)
+            q = self._toward(self._handle_bound(a.tip_target), q_near)
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
+
+    def _handle_bound(self, tip_target: Any) -> Any:
+        """The tip target with the dish tipped down as far as the handle needs over the estimated rim
+        (``handle_safe_pitch``); the extra pitch is released gently (``HANDLE_PITCH_RELEASE_RAD`` a
+        target). Unchanged where the anchor has no bowl estimate."""
+        anchor = getattr(self.runtime, "anchor", None)
+        target = np.array(tip_target, dtype=np.float64)
+        if anchor is None or anchor.centre_m is None or anchor.radius_m <= 0.0:
+            return target
+        rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
+        need = handle_safe_pitch(target, anchor.centre_m, anchor.radius_m, rim_z) - target[3]
+        self._extra_pitch = max(need, self._extra_pitch - HANDLE_PITCH_RELEASE_RAD)
+        self.handle_pitch_max_deg = max(self.handle_pitch_max_deg, float(np.rad2deg(self._extra_pitch)))
+        target[3] += self._extra_pitch
+        return target
 
     def _toward(self, tip_target: Any, q_near: Any) -> Any:
         """Joints for the tip pose on q_near's branch; where it has none, for the pose a half, a
@@ -97,7 +161,8 @@ class LearnedPolicy:
         if getattr(self.runtime, "anchored", False) and anchor is not None:
             info.update(anchor_m=[round(float(v), 4) for v in anchor.point_m], rim_gap_m=round(anchor.rim_gap_m, 4),
                         bowl_radius_m=round(anchor.radius_m, 4),
-                        heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds)
+                        heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds,
+                        handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1))
         return info
 
 

@@ -41,17 +41,23 @@ _T_TIP_TOOL0 = np.linalg.inv(T_TOOL0_TIP)
 _N_HANDLE = 8  # the first points are the handle; then the dish; the wrist last
 
 
+def spoon_points(T_base_tip: NDArray[np.float64], part: str = "all") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The points ``spoon_clearance`` checks, for the tip at pose T_base_tip (4, 4): their positions
+    in the base frame (n, 3) [m] and radii (n,) [m]; ``part`` as there."""
+    T = T_base_tip @ _T_TIP_TOOL0
+    n = len(_SPOON_PTS)
+    sel = {"all": np.arange(n), "handle": np.r_[0:_N_HANDLE, n - 2 : n], "dish": np.arange(_N_HANDLE, n - 2)}[part]
+    return _SPOON_PTS[sel] @ T[:3, :3].T + T[:3, 3], _SPOON_RAD[sel]
+
+
 def spoon_clearance(
     T_base_tip: NDArray[np.float64], bowl: BowlGeometry, origin: NDArray[np.float64], part: str = "all"
 ) -> float:
     """Smallest distance [m] between the spoon (and wrist) and the bowl solid or the table, for
     the tip at pose T_base_tip (4, 4); negative when they overlap. ``part``: 'all', 'dish', or
     'handle' (the handle and the wrist behind it)."""
-    T = T_base_tip @ _T_TIP_TOOL0
-    n = len(_SPOON_PTS)
-    sel = {"all": np.arange(n), "handle": np.r_[0:_N_HANDLE, n - 2 : n], "dish": np.arange(_N_HANDLE, n - 2)}[part]
-    pts, radii = _SPOON_PTS[sel], _SPOON_RAD[sel]
-    p = pts @ T[:3, :3].T + T[:3, 3] - origin
+    pts, radii = spoon_points(T_base_tip, part)
+    p = pts - origin
     d = bowl.inner_boundary_distance(p[:, :2])
     z, rim, floor, wall = p[:, 2], bowl.rim_height_m, bowl.inner_bottom_z_m, bowl.config.wall_thickness_m
     above = np.maximum(z - rim, 0.0)

@@ -208,17 +208,32 @@ def test_a_bad_address_is_a_clear_error() -> None:
 
 
 # --- the executor over RTDE ----------------------------------------------------------------------
-# The next two hold only on a machine fast enough for the emulator, the servo process and the
-# expert's planning on 2 cores in real time: on a slow day (2026-12-21, the previous commit too)
-# the expert's first plan took over the watchdog's 1 s and the emulated arm lagged its setpoint
-# past the tracking limit. They run with --runslow.
-@pytest.mark.slow
-def test_imrl_profile_over_rtde(tmp_path: Path) -> None:
+@pytest.fixture
+def patient(tmp_path: Path) -> str:
+    """The default safety config with the policy-silence stop at 3 s instead of 1 s and the tracking
+    fault at 0.5 rad instead of 0.25, for the tests of the other paths over RTDE in real time. The
+    scripted expert plans a scoop in its first act(): 0.17 s on a quiet machine, but 0.85-1.3 s
+    measured beside the emulator with two CPU hogs on these 2 cores, so a loaded CI machine faulted
+    the run on silence before the arm moved (2026-12-21); and the emulated arm, starved of CPU,
+    lagged its setpoint past 0.25 rad before the injected stop came. The silence and tracking
+    watchdogs have their own tests (tests/unit/test_watchdog.py, tests/safety)."""
+    from imrl_ctrl.config import resolve_path
+
+    data = yaml.safe_load(resolve_path("safety", "default").read_text())
+    data["watchdog"]["stop_after_s"] = 3.0
+    data["watchdog"]["tracking_fault_rad"] = 0.5
+    path = tmp_path / "patient.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_imrl_profile_over_rtde(tmp_path: Path, patient: str) -> None:
     from imrl_ctrl.cli.profile import main as profile_main
 
     with Ursim(loopback_address()) as u:
         out = tmp_path / "prof"
-        args = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--duration", "4", "--out", str(out)]
+        args = ["--backend", "ur", "--host", u.bind, "--policy", "expert", "--duration", "4", "--out", str(out),
+                "--safety", patient]
         assert profile_main(args) == 0
     prof = json.loads((out / "profile.json").read_text())
     assert prof["backend"] == "ur" and prof["fault"] is None
@@ -251,23 +266,6 @@ def _ended(run: Any) -> str:
     return f"the run ended {run.executor_state} ({run.fault}) after {run.scoops} scoops"
 
 
-@pytest.fixture
-def patient(tmp_path: Path) -> str:
-    """The default safety config with the policy-silence stop at 3 s instead of 1 s, for the tests
-    of the other fault paths. The scripted expert plans a scoop in its first act(): 0.17 s on a
-    quiet machine, but 0.85-1.3 s measured beside the emulator with two CPU hogs on these 2 cores,
-    so a loaded CI machine could fault the run on silence before the arm moved, and the fault
-    under test was never injected. The silence watchdog has its own tests (tests/safety)."""
-    from imrl_ctrl.config import resolve_path
-
-    data = yaml.safe_load(resolve_path("safety", "default").read_text())
-    data["watchdog"]["stop_after_s"] = 3.0
-    path = tmp_path / "patient.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
-
-
-@pytest.mark.slow  # real time on 2 cores: see test_imrl_profile_over_rtde
 def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record(patient: str) -> None:
     stopped: list[bool] = []
     seen: list[str] = []

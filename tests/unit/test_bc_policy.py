@@ -391,3 +391,57 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     t = tip_out.copy()
     BCRuntime._keep_inside_wall(t, anchor)
     assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)
+
+
+def test_the_handle_bound_tips_the_dish_down_until_the_bowl_itself_has_room_for_the_handle() -> None:
+    """Where the handle would pass the rim too low (Quickstart seed 4's third scoop: the layer braked
+    every plan until the timeout), the adapter tips the dish further down on the bowl as perceived
+    (round, centre, radius, rim height); judged here on the real bowl's mesh geometry, not on that
+    estimate. A pose whose handle is clear is left alone; the extra pitch is released gently."""
+    from imrl_ctrl.config import load_bowl
+    from imrl_ctrl.policy_factory import HANDLE_CLEARANCE_M, HANDLE_PITCH_RELEASE_RAD, handle_safe_pitch
+    from imrl_ctrl.sim.bowls import make_bowl
+    from imrl_ctrl.sim.planning import heading, spoon_clearance, tip_pose
+    from policies.scene_anchor import ScoopAnchor
+
+    bowl = make_bowl(load_bowl("white_circular"))
+    origin = np.array([0.3, -0.1, 0.0])
+    centre, radius, rim = origin[:2], bowl.config.inner_diameter_m / 2, bowl.rim_height_m
+
+    def handle_clear(t: np.ndarray) -> float:
+        return spoon_clearance(tip_pose(t[:3], heading(float(t[4])), float(t[3])), bowl, origin, "handle")
+
+    tipped = 0
+    for dx in (-0.01, 0.0, 0.01):
+        for z in (0.035, 0.05):
+            for pitch in (0.0, 0.2):
+                for yaw in (0.0, 0.7, -2.0):
+                    tip = np.array([centre[0] + dx * np.cos(yaw), centre[1] + dx * np.sin(yaw), z, pitch, yaw])
+                    safe = tip.copy()
+                    safe[3] = handle_safe_pitch(tip, centre, radius, rim)
+                    if handle_clear(tip) >= HANDLE_CLEARANCE_M:
+                        assert safe[3] == tip[3], tip  # clear already: unchanged
+                        continue
+                    tipped += 1
+                    assert safe[3] > tip[3] and handle_clear(safe) >= HANDLE_CLEARANCE_M - 0.001, (tip, safe)
+    assert tipped >= 10, "the poses tried must bring the handle to the rim"
+
+    anchor = ScoopAnchor(point_m=np.array([*centre, 0.04]), rim_gap_m=rim - 0.04, xy=(0.5, 0.5), floor_z_m=0.006,
+                         radius_m=radius, centre_m=centre)
+
+    class Runtime:
+        def __init__(self) -> None:
+            self.anchor = anchor
+
+        def reset(self, *, seed: int | None = None) -> None:
+            pass
+
+    adapter = LearnedPolicy(Runtime(), "test")
+    low = np.array([centre[0] - 0.01, centre[1], 0.035, 0.2, 0.0])  # the handle 14 mm into the rim
+    first = adapter._handle_bound(low)
+    assert first[3] > low[3] and adapter.handle_pitch_max_deg > 0.0
+    free = np.array([centre[0] + 0.01, centre[1], 0.06, 0.2, 0.0])  # needs nothing: released one step
+    second = adapter._handle_bound(free)
+    assert second[3] == pytest.approx(free[3] + first[3] - low[3] - HANDLE_PITCH_RELEASE_RAD)
+    adapter.reset()
+    assert adapter._handle_bound(free)[3] == free[3] and adapter.handle_pitch_max_deg == 0.0

@@ -79,6 +79,10 @@ class LearnedPolicy:
     here, by the UR3e's closed-form IK on the arm branch of the last target (a pose out of reach,
     or reachable only on another branch, moves the tip part of the way, or else holds the last
     target: the executor still validates it).
+    Before the IK, the handle bound (``handle_safe_pitch``) tips the dish further down where the
+    handle or wrist would pass the bowl's rim, as the anchor estimates it, closer than
+    ``HANDLE_CLEARANCE_M``: the scripted expert's rule, which the network does not always reproduce
+    (a drag far off radial brought the handle to the rim, and the layer braked every plan).
     It also gets the environment camera's depth and calibration and the tip's pose at q (FK)."""
 
     needs_frames = True

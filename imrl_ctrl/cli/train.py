@@ -44,6 +44,9 @@ SMOKE_BC: dict[str, Any] = {"optim.epochs": 3, "optim.eval_every": 1, "data.succ
 def smoke_data(out: Path) -> dict[str, Any]:
     """--smoke renders its own tiny data into OUT/smoke_data (reused when there): the smoke food
     images (imrl-food-images --smoke) and 3 demonstrations (imrl-record --smoke)."""
+    # torchvision must be loaded before MuJoCo's EGL context is created in this process: loaded
+    # after it (for training, once the data was rendered) it crashed the process (SIGSEGV)
+    import policies.encoders  # noqa: F401  (imports torchvision)
     from imrl_ctrl.cli.food_images import main as food_images_main
     from imrl_ctrl.cli.record import main as record_main
 

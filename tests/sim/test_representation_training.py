@@ -4,6 +4,9 @@ reproducibility, held-out metrics, imrl-fig3, and the CLI's errors."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,9 +23,14 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """imrl-train --smoke: renders its own food images and 3 demos, trains EfficientNet-Lite0."""
+    """imrl-train --smoke: renders its own food images and 3 demos, trains EfficientNet-Lite0. In a
+    process of its own, as a user runs it: rendering (EGL) before torchvision was loaded crashed
+    the command (SIGSEGV), which a test in this process, where torch is loaded first, never saw."""
     out = tmp_path_factory.mktemp("smoke") / "run"
-    assert train_main(["--stage", "representation", "--smoke", "--out", str(out)]) == 0
+    cmd = [sys.executable, "-c", "import sys; from imrl_ctrl.cli.train import main; sys.exit(main(sys.argv[1:]))",
+           "--stage", "representation", "--smoke", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, f"imrl-train --smoke exited {proc.returncode}: {proc.stderr[-2000:]}"
     return out
 
 

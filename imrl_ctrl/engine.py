@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
@@ -151,8 +152,8 @@ def run_tasks(
     """Run ``fn`` on every item and hand each result to ``on_result`` as it finishes (see the
     module docstring). ``fn`` and ``initializer`` (run once in each worker process) must be
     module-level functions (or partials of them) so that workers can import them; ``label`` names
-    an item in errors. On any exception (Ctrl-C included) the workers are stopped and the exception
-    propagates; results already handed on stay handed on."""
+    an item in errors. On any exception (Ctrl-C and SIGTERM included) the workers are stopped and
+    the exception propagates; results already handed on stay handed on."""
     if not items:  # nothing to run: no pool, no Ray runtime
         return
     if engine.kind == "ray":
@@ -176,6 +177,9 @@ def _run_pool(
 ) -> None:
     ctx = multiprocessing.get_context("spawn")  # torch and EGL do not survive fork well
     pool = ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=ctx, initializer=initializer)
+    # SIGTERM (kill, timeout, a scheduler) ends the driver as an exception does, so that the workers
+    # are stopped too: by default it ended the driver alone and left them running (1 GB each)
+    restore = _sigterm_raises()
     try:
         pending: set[Future[R]] = {pool.submit(fn, item) for item in items}
         while pending:
@@ -190,7 +194,22 @@ def _run_pool(
         for p in procs:
             p.join(timeout=10)
         raise
+    finally:
+        restore()
     pool.shutdown()
+
+
+def _sigterm_raises() -> Callable[[], None]:
+    """Make SIGTERM raise SystemExit(143) in this process (the main thread only: signals are
+    handled there); returns what puts the previous handler back."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(signum: int, _frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    return lambda: signal.signal(signal.SIGTERM, previous)
 
 
 class OrderedSink(Generic[R]):

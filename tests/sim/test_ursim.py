@@ -279,7 +279,7 @@ def test_a_protective_stop_mid_scoop_faults_with_its_reason_and_keeps_the_record
     assert any(e["kind"] == "fault" for e in tel.events)
 
 
-def test_a_lost_connection_faults_the_executor_at_once(patient: str) -> None:
+def test_a_lost_connection_faults_the_executor_at_once(patient: str, capfd: pytest.CaptureFixture[str]) -> None:
     holder: list[Any] = []
     dropped: list[float] = []
     seen: list[str] = []
@@ -295,8 +295,16 @@ def test_a_lost_connection_faults_the_executor_at_once(patient: str) -> None:
     assert dropped, f"link not dropped ({seen}): {_ended(run)}"
     assert run.executor_state == "FAULTED" and "lost the connection" in (run.fault or ""), run.fault
     t_fault = next(e["t"] for e in tel.events if e["kind"] == "fault")
-    # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde
-    assert 0.0 <= t_fault - dropped[0] < 0.5, t_fault - dropped[0]
+    late = t_fault - dropped[0]
+    # FAULTED long before any silence watchdog could have said so (1 s); measured: imrl-bench-rtde.
+    # Except where the servo tick's servoJ went out in the instant between the drop and the client
+    # noticing it: ur_rtde's sendCommand then says "Lost connection to robot", reconnects inside
+    # the call, and blocks until the emulator takes connections again (2 s after a drop). That
+    # happened once in CI (2026-12-22: 2.5 s; 6 other runs of this file that day were fast). The
+    # fault is the same; the robot-side watchdog stops the arm meanwhile.
+    cap = capfd.readouterr()  # what ur_rtde's C++ side printed
+    blocked = "Lost connection to robot" in cap.out + cap.err  # its sendCommand's catch: the send failed
+    assert 0.0 <= late < (3.0 if blocked else 0.5), (late, blocked)
 
 
 def test_a_killed_executor_leaves_the_robot_at_rest(patient: str) -> None:

@@ -3,6 +3,7 @@ that the local engine never imports Ray."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -76,3 +77,57 @@ def test_a_ray_address_where_nothing_listens_is_exit_code_2(
     err = capsys.readouterr().err
     assert f"imrl-eval: error: --ray-address 127.0.0.1:{port}: nothing answers there" in err
     assert "ray start --head" in err
+
+
+_DRIVER = '''
+import os, sys, time
+from pathlib import Path
+from imrl_ctrl.engine import Engine, run_tasks
+
+def task(folder: str) -> int:
+    Path(folder, str(os.getpid())).write_text("")
+    time.sleep(120)
+    return 0
+
+if __name__ == "__main__":
+    run_tasks(task, [sys.argv[1]] * 4, Engine("local", 2), lambda r: None)
+'''
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie (an exited child no one has reaped yet)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_a_terminated_driver_stops_its_workers(tmp_path: Path) -> None:
+    """kill (SIGTERM) of the driver, as a timeout or a scheduler sends it: the local pool's workers
+    end with it. Before, only the driver ended and the workers kept running."""
+    import signal
+    import time
+
+    script, pids = tmp_path / "driver.py", tmp_path / "pids"
+    script.write_text(_DRIVER)
+    pids.mkdir()
+    driver = subprocess.Popen([sys.executable, str(script), str(pids)])
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(pids.iterdir())) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = [int(p.name) for p in pids.iterdir()]
+        assert len(workers) == 2, "the two workers never started their tasks"
+        driver.send_signal(signal.SIGTERM)
+        assert driver.wait(timeout=30) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 15
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in workers), "a worker outlived its driver"
+    finally:
+        driver.kill()
+        for p in pids.iterdir():
+            if _alive(int(p.name)):
+                os.kill(int(p.name), signal.SIGKILL)

@@ -300,7 +300,7 @@ def test_a_lost_connection_faults_the_executor_at_once(patient: str, capfd: pyte
     # Except where the servo tick's servoJ went out in the instant between the drop and the client
     # noticing it: ur_rtde's sendCommand then says "Lost connection to robot", reconnects inside
     # the call, and blocks until the emulator takes connections again (2 s after a drop). That
-    # happened once in CI (2026-12-22: 2.5 s; 6 other runs of this file that day were fast). The
+    # happened once in CI (2026-12-22: 2.5 s; it passed in 8 other runs that day). The
     # fault is the same; the robot-side watchdog stops the arm meanwhile.
     cap = capfd.readouterr()  # what ur_rtde's C++ side printed
     blocked = "Lost connection to robot" in cap.out + cap.err  # its sendCommand's catch: the send failed

@@ -133,8 +133,7 @@ class LearnedPolicy:
         target = np.array(tip_target, dtype=np.float64)
         if anchor is None or anchor.centre_m is None or anchor.radius_m <= 0.0:
             return target
-        rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
-        need = handle_safe_pitch(target, anchor.centre_m, anchor.radius_m, rim_z) - target[3]
+        need = handle_safe_pitch(target, anchor.centre_m, anchor.radius_m, anchor.rim_z_m) - target[3]
         self._extra_pitch = max(need, self._extra_pitch - HANDLE_PITCH_RELEASE_RAD)
         self.handle_pitch_max_deg = max(self.handle_pitch_max_deg, float(np.rad2deg(self._extra_pitch)))
         target[3] += self._extra_pitch

@@ -267,7 +267,7 @@ class BCRuntime:
         width and a margin from the wall."""
         if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
             return
-        rim_z = float(anchor.point_m[2]) + anchor.rim_gap_m
+        rim_z = anchor.rim_z_m
         pitch, yaw = float(tip_target[3]), float(tip_target[4])
         if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
             back = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * np.array([np.cos(yaw), np.sin(yaw)])

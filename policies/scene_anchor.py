@@ -94,6 +94,11 @@ class ScoopAnchor:
     centre_m: NDArray[np.float64] | None = None  # (2,) the bowl's centre, base frame [m]
     heading_rad: float = 0.0  # the drag's direction in the horizontal plane, base frame [rad]
 
+    @property
+    def rim_z_m(self) -> float:
+        """The rim's height in the base frame [m] (the anchor's height plus ``rim_gap_m``)."""
+        return float(self.point_m[2]) + self.rim_gap_m
+
 
 def _corners_inside(
     xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float

@@ -39,14 +39,16 @@ _T_TIP_TOOL0 = np.linalg.inv(T_TOOL0_TIP)
 
 
 _N_HANDLE = 8  # the first points are the handle; then the dish; the wrist last
+_N = len(_SPOON_PTS)
+#: which points each ``part`` checks (built once: ``spoon_points`` runs on every policy step)
+_PART_POINTS = {"all": np.arange(_N), "handle": np.r_[0:_N_HANDLE, _N - 2 : _N], "dish": np.arange(_N_HANDLE, _N - 2)}
 
 
 def spoon_points(T_base_tip: NDArray[np.float64], part: str = "all") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The points ``spoon_clearance`` checks, for the tip at pose T_base_tip (4, 4): their positions
     in the base frame (n, 3) [m] and radii (n,) [m]; ``part`` as there."""
     T = T_base_tip @ _T_TIP_TOOL0
-    n = len(_SPOON_PTS)
-    sel = {"all": np.arange(n), "handle": np.r_[0:_N_HANDLE, n - 2 : n], "dish": np.arange(_N_HANDLE, n - 2)}[part]
+    sel = _PART_POINTS[part]
     return _SPOON_PTS[sel] @ T[:3, :3].T + T[:3, 3], _SPOON_RAD[sel]
 
 

@@ -47,7 +47,7 @@ from policies.bc import (
 )
 from policies.checkpoint import CheckpointError, save_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
-from policies.data import DataError
+from policies.data import Augment, DataError
 from policies.demos import DemoFile, DemoFormatError
 from policies.representation import RepresentationModel
 from policies.runtime import POLICY_KIND, encode, scoop_xy
@@ -83,6 +83,10 @@ class BCData:
     lengths: list[int]
     scoop_point_found: list[bool]
     radius: list[float]
+    #: (C + 1, N, F) each step's wrist and env features: [0] the clean frames (wrist_f and env_f are
+    #: views of it), [1:] the augmented copies (``bc.data.augment_copies``); None without copies
+    wrist_views: torch.Tensor | None = None
+    env_views: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -108,13 +112,17 @@ def load_bc_data(
     segmenter: Segmenter,
     progress: bool = True,
     heading: bool = False,
+    augment: Augment | None = None,
+    copies: int = 0,
 ) -> BCData:
     """Read and encode the demos ``names`` of the file at ``path``. ``heading``: each anchor carries
-    its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0."""
+    its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0. ``copies`` > 0:
+    the trunk also encodes that many draws of ``augment`` of every frame (``BCData.wrist_views``)."""
     from tqdm import tqdm
 
     keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "rim_gap", "t_rel", "xy", "progress")
     parts: dict[str, list[Any]] = {key: [] for key in keys}
+    views: dict[str, list[list[torch.Tensor]]] = {side: [[] for _ in range(copies)] for side in ("wrist", "env")}
     hist: list[NDArray[np.int64]] = []
     lengths: list[int] = []
     found: list[bool] = []
@@ -142,6 +150,9 @@ def load_bc_data(
             parts["tip_targets"].append(torch.as_tensor(d.tip_targets, dtype=torch.float32))
             parts["wrist_f"].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px))
             parts["env_f"].append(encode(encoder, d.obs["env_rgb"], size_px))
+            for c in range(copies if augment is not None else 0):
+                views["wrist"][c].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px, augment=augment))
+                views["env"][c].append(encode(encoder, d.obs["env_rgb"], size_px, augment=augment))
             parts["q"].append(torch.as_tensor(d.obs["joint_pos"], dtype=torch.float32))
             parts["actions"].append(torch.as_tensor(d.actions, dtype=torch.float32))
             t = np.asarray(d.obs["t"], dtype=np.float64)
@@ -155,8 +166,14 @@ def load_bc_data(
     cat = {key: torch.cat(v) for key, v in parts.items()}
     if torch.isnan(cat["xy"]).all():
         raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
+    stacked: dict[str, torch.Tensor] = {}
+    if views["wrist"] and views["wrist"][0]:
+        for side in ("wrist", "env"):
+            stacked[side] = torch.stack([cat[f"{side}_f"]] + [torch.cat(v) for v in views[side]])
+            cat[f"{side}_f"] = stacked[side][0]
     return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
-                  scoop_point_found=found, radius=radius)
+                  scoop_point_found=found, radius=radius,
+                  wrist_views=stacked.get("wrist"), env_views=stacked.get("env"))
 
 
 @dataclass(frozen=True)
@@ -199,6 +216,20 @@ def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch
     return torch.cat([rel.reshape(len(idx), -1), data.rim_gap[idx][:, None]], dim=-1)
 
 
+def _features(
+    data: BCData, idx: torch.Tensor, h: torch.Tensor, gen: torch.Generator | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The wrist features (B, k, F) of histories ``h`` and the env features (B, F) of steps ``idx``:
+    the clean frames, or with ``gen`` (training) and augmented copies, each frame drawn at random
+    from its clean and augmented versions."""
+    if gen is None or data.wrist_views is None or data.env_views is None:
+        return data.wrist_f[h], data.env_f[idx]
+    n = data.wrist_views.shape[0]
+    wrist = data.wrist_views[torch.randint(0, n, h.shape, generator=gen), h]
+    env = data.env_views[torch.randint(0, n, idx.shape, generator=gen), idx]
+    return wrist, env
+
+
 def _forward(
     model: PolicyModel,
     cfg: BCTrainConfig,
@@ -206,15 +237,16 @@ def _forward(
     idx: torch.Tensor,
     q_noise: torch.Tensor | None = None,
     tip_noise: torch.Tensor | None = None,
+    gen: torch.Generator | None = None,
 ) -> Any:
     """The network on steps ``idx``, and each step's reference for its action (the joint positions,
-    or the anchor)."""
+    or the anchor). ``gen`` (training): draw each frame from its augmented copies too."""
     h = data.hist[idx]
     q_hist = data.q[h]
     if q_noise is not None:
         q_hist = q_hist + q_noise
-    out = model.bc(data.wrist_f[h], data.env_f[idx], data.xy[idx], q_hist, data.t_rel[idx],
-                   _extra(cfg, data, idx, tip_noise))
+    wrist, env = _features(data, idx, h, gen)
+    out = model.bc(wrist, env, data.xy[idx], q_hist, data.t_rel[idx], _extra(cfg, data, idx, tip_noise))
     return out, data.anchor[idx] if cfg.model.action == ANCHORED else q_hist[:, -1]
 
 
@@ -366,7 +398,10 @@ def train_bc(
         raise DataError(f"data.demos {cfg.data.demos}: {err} (record demos with imrl-record)") from None
     k = cfg.model.frames
     heading = cfg.model.anchor_heading
-    train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress, heading)
+    copies = cfg.data.augment_copies
+    torch.manual_seed(o.seed + 1)  # the augmented copies' draws (Augment uses the global RNG)
+    train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress, heading,
+                         Augment(cfg.data.augment, size) if copies else None, copies)
     valid = None
     if valid_names:
         valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress, heading)
@@ -375,7 +410,8 @@ def train_bc(
         if part is not None:
             defaults.fill(part)
     log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
-        f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos")
+        f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos"
+        + (f"; {copies} augmented copies of every training frame" if copies else ""))
     torch.manual_seed(o.seed)
     model = policy_model_from(rep, cfg.model, size)
     with torch.no_grad():
@@ -395,7 +431,7 @@ def train_bc(
             noise = torch.randn((len(idx), k, 6), generator=gen) * o.q_noise_rad if o.q_noise_rad > 0 else None
             tip_noise = torch.randn((len(idx), k, TIP_DIM), generator=gen) * torch.tensor(
                 [o.tip_noise_m] * 3 + [o.q_noise_rad] * 2)
-            out_b, ref = _forward(model, cfg, train, idx, noise, tip_noise)
+            out_b, ref = _forward(model, cfg, train, idx, noise, tip_noise, gen)
             loss_nll = nll(out_b.mixture, model.bc.action_norm.normalize(_targets(cfg, train, idx, ref)))
             loss_p = F.binary_cross_entropy_with_logits(out_b.progress_logit, train.progress[idx])
             loss = loss_nll + o.progress_weight * loss_p

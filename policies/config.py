@@ -60,6 +60,14 @@ class AugmentConfig(_Strict):
     hue: float = Field(default=0.02, ge=0.0, le=0.5)
     blur_p: float = Field(default=0.3, ge=0.0, le=1.0)
     blur_sigma: tuple[float, float] = (0.1, 1.5)
+    channel_gain: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="each colour channel scaled by its own draw in [1 - g, 1 + g]: a tint (another bowl's colour)",
+    )
+    shift_px: int = Field(
+        default=0, ge=0, le=32,
+        description="a random shift of up to this many pixels each way (edge pixels repeated), before the crop",
+    )
 
 
 class DataConfig(_Strict):
@@ -167,6 +175,24 @@ class BCDataConfig(_Strict):
     train_filter: str = "train"
     valid_filter: str | None = "valid"
     success_only: bool = Field(default=True, description="train on the successful demos only (robomimic's 'success')")
+    augment_copies: int = Field(
+        default=0, ge=0, le=16,
+        description="augmented copies of every training frame the image trunk encodes (each its own draw of "
+        "`augment`); each training sample takes the clean frame or one of them at random, frame by frame. "
+        "0: the clean frames only",
+    )
+    augment: AugmentConfig = AugmentConfig(crop_scale=(0.9, 1.0), hflip=0.0, brightness=0.3, contrast=0.3,
+                                           saturation=0.3, hue=0.05, blur_p=0.2, channel_gain=0.2,
+                                           shift_px=4)
+
+    @model_validator(mode="after")
+    def _no_flip(self) -> BCDataConfig:
+        if self.augment.hflip > 0.0:
+            raise ValueError(
+                f"bc.data.augment.hflip must be 0 (got {self.augment.hflip}): a mirrored frame would be labelled "
+                "with the unmirrored action"
+            )
+        return self
 
 
 class BCTrainConfig(_Strict):

@@ -207,7 +207,9 @@ def resize(x: torch.Tensor, size_px: int) -> torch.Tensor:
 class Augment:
     """The paper's augmentations, each image its own draw from torch's global RNG (seeded by the
     trainer): a random centre crop (a centred square of ``crop_scale`` of the side, resized back),
-    a horizontal flip, colour jitter (brightness, contrast, saturation, hue) and a Gaussian blur."""
+    a horizontal flip, colour jitter (brightness, contrast, saturation, hue) and a Gaussian blur.
+    Two more, off in the paper's (0) and on in BC's (``bc.data.augment``): a random shift by up to
+    ``shift_px`` before the crop, and a per-channel gain (``channel_gain``) after the jitter."""
 
     def __init__(self, cfg: AugmentConfig, size_px: int) -> None:
         self.cfg = cfg
@@ -219,6 +221,11 @@ class Augment:
         out = []
         side = x.shape[-1]
         for img in x:
+            if c.shift_px > 0:  # DrQ's random shift: pad with the edge pixels, crop back at a random offset
+                p = c.shift_px
+                dx, dy = (int(v) for v in torch.randint(0, 2 * p + 1, (2,)))
+                img = torch.nn.functional.pad(img[None], (p, p, p, p), mode="replicate")[0]
+                img = img[:, dy : dy + x.shape[-2], dx : dx + side]
             s = float(torch.empty(1).uniform_(*c.crop_scale))
             img = TF.center_crop(img, [max(8, round(side * s))] * 2)
             img = TF.resize(img, [self.size_px] * 2, antialias=True)
@@ -229,6 +236,8 @@ class Augment:
             img = TF.adjust_saturation(img, 1.0 + float(torch.empty(1).uniform_(-c.saturation, c.saturation)))
             if c.hue > 0:
                 img = TF.adjust_hue(img, float(torch.empty(1).uniform_(-c.hue, c.hue)))
+            if c.channel_gain > 0:
+                img = img * torch.empty(3, 1, 1).uniform_(1.0 - c.channel_gain, 1.0 + c.channel_gain)
             if float(torch.rand(1)) < c.blur_p:
                 sigma = float(torch.empty(1).uniform_(*c.blur_sigma))
                 img = TF.gaussian_blur(img, kernel_size=[5, 5], sigma=[sigma, sigma])

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,12 +64,20 @@ POLICY_KIND = "imrl-bc-policy"
 BUNDLED_POLICY = Path(__file__).resolve().parent / "bundled" / "imrl_sim"
 
 
-def encode(encoder: torch.nn.Module, images: NDArray[np.uint8], size_px: int, batch: int = 64) -> torch.Tensor:
-    """Encoder features (N, F) of (N, H, W, 3) uint8 RGB images, resized to ``size_px``; eval mode."""
+def encode(
+    encoder: torch.nn.Module,
+    images: NDArray[np.uint8],
+    size_px: int,
+    batch: int = 64,
+    augment: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> torch.Tensor:
+    """Encoder features (N, F) of (N, H, W, 3) uint8 RGB images, resized to ``size_px`` (or passed
+    through ``augment``, which resizes them: ``policies.data.Augment``); eval mode."""
     out = []
     with torch.inference_mode():
         for i in range(0, len(images), batch):
-            out.append(encoder(resize(to_float(images[i : i + batch]), size_px)))
+            x = to_float(images[i : i + batch])
+            out.append(encoder(augment(x) if augment is not None else resize(x, size_px)))
     return torch.cat(out) if out else torch.zeros(0)
 
 

@@ -188,6 +188,29 @@ def test_z_dropout_acts_in_training_only() -> None:
     assert not torch.allclose(m.bc(*args).mixture.means, a)
 
 
+def test_training_draws_each_frame_from_its_augmented_copies_and_evaluation_sees_the_clean_ones() -> None:
+    from policies.bc_train import BCData, _features
+
+    n, f, copies = 40, 3, 2
+    # views[c, i] = 10 i + c: the copy and the step can be read back from any feature
+    views = (torch.arange(n)[None, :, None] * 10.0 + torch.arange(copies + 1)[:, None, None]).expand(-1, -1, f)
+    z = torch.zeros(n)
+    data = BCData(wrist_f=views[0], env_f=views[0], q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
+                  tip=torch.zeros(n, 5), tip_targets=torch.zeros(n, 5), anchor=torch.zeros(n, 5), rim_gap=z,
+                  t_rel=z, xy=torch.zeros(n, 2), progress=z, hist=torch.stack([(torch.arange(n) - 1).clamp(min=0),
+                  torch.arange(n)], dim=1), demos=["d"], lengths=[n], scoop_point_found=[True], radius=[0.06],
+                  wrist_views=views.clone(), env_views=views.clone())
+    idx = torch.arange(n)
+    h = data.hist[idx]
+    wrist, env = _features(data, idx, h, None)
+    assert torch.equal(wrist, views[0][h]) and torch.equal(env, views[0])  # evaluation: the clean frames
+    wrist, env = _features(data, idx, h, torch.Generator().manual_seed(0))
+    copy_w, copy_e = wrist[..., 0] - 10.0 * h, env[:, 0] - 10.0 * idx
+    assert torch.equal(wrist[..., 0], wrist[..., -1])  # one frame's features come from one copy
+    assert set(copy_w.unique().tolist()) == {0.0, 1.0, 2.0} and set(copy_e.unique().tolist()) == {0.0, 1.0, 2.0}
+    assert not torch.equal(copy_w[:, 0], copy_w[:, 1])  # each frame of a history draws its own copy
+
+
 def _anchored_obs(q0: np.ndarray) -> Observation:
     """An observation at q0 from a camera 0.5 m above (x, y) of the tip looking down, the "food" (all
     of the image) at z 0."""

@@ -89,6 +89,30 @@ def test_augment_identity_when_everything_off() -> None:
     torch.testing.assert_close(Augment(cfg, 16)(x), x)
 
 
+def test_augment_shift_translates_the_image_and_repeats_its_edge() -> None:
+    cfg = AugmentConfig(crop_scale=(1.0, 1.0), hflip=0.0, brightness=0.0, contrast=0.0, saturation=0.0, hue=0.0,
+                        blur_p=0.0, shift_px=3)
+    x = to_float(np.random.default_rng(0).integers(0, 256, (16, 20, 20, 3), dtype=np.uint8))
+    torch.manual_seed(0)
+    out = Augment(cfg, 20)(x)
+    moved = 0
+    for img, src in zip(out, x, strict=True):
+        padded = torch.nn.functional.pad(src[None], (3, 3, 3, 3), mode="replicate")[0]
+        # the output is exactly one 20 x 20 window of the edge-padded image, at most 3 px off centre
+        hits = [(dy, dx) for dy in range(7) for dx in range(7) if torch.equal(padded[:, dy:dy + 20, dx:dx + 20], img)]
+        assert hits, "the shifted image is not a window of the padded one"
+        moved += hits[0] != (3, 3)
+    assert moved >= 8  # 49 offsets, 16 draws: nearly all of them move
+
+
+def test_bc_augmentation_never_flips() -> None:
+    from policies.config import BCDataConfig
+
+    assert BCDataConfig().augment.hflip == 0.0
+    with pytest.raises(ValueError, match="hflip must be 0"):
+        BCDataConfig.model_validate({"augment": {"hflip": 0.5}})
+
+
 def _write_photos(tmp_path: Path, rows: list[tuple[str, str, str, str]]) -> Path:
     rng = np.random.default_rng(0)
     for name, *_ in rows:

@@ -5,6 +5,7 @@ folder written by ``imrl-train`` (``OUT/bc/policy``)."""
 
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,15 @@ RIM_TOP_WIDTH_M = 0.01
 #: the extra pitch goes away at most this fast per target, so the handle does not drop back onto
 #: the rim the moment it clears it, and the joints never reverse within one tick [rad]
 HANDLE_PITCH_RELEASE_RAD = float(np.deg2rad(1.5))
+#: the stall rule: where the measured tip has moved less than STALL_MOVE_M over the last STALL_STEPS
+#: policy steps, within STALL_RIM_BAND_M over the estimated rim or below it, while the target lies
+#: more than STALL_GAP_M lower and more than STALL_GAP_M away horizontally, the target is held at the
+#: tip's height: across first, then down. The layer brakes a path that would bring the dish's back
+#: down onto the rim, and the network, seeing the same state, asks for the same target again
+STALL_STEPS = 5
+STALL_MOVE_M = 0.001
+STALL_GAP_M = 0.005
+STALL_RIM_BAND_M = 0.03
 
 
 def rim_clearance(pts: Any, radii: Any, centre_xy: Any, radius_m: float, rim_z_m: float) -> float:
@@ -93,14 +103,20 @@ class LearnedPolicy:
         self.last_progress = 0.0
         self.ik_holds = 0  # anchored: steps whose tip pose had no IK solution on the branch
         self.handle_pitch_max_deg = 0.0  # anchored: the most the handle bound tipped the dish this scoop
+        self.stall_holds = 0  # anchored: targets the stall rule held at the tip's height this scoop
         self._q_last: Any = None
         self._extra_pitch = 0.0
+        self._tips: deque[Any] = deque(maxlen=STALL_STEPS)
+        self._hold_z: float | None = None
 
     def reset(self, *, seed: int | None = None) -> None:
         self.runtime.reset(seed=seed)
         self._q_last = None
         self._extra_pitch = 0.0
         self.handle_pitch_max_deg = 0.0
+        self.stall_holds = 0
+        self._tips.clear()
+        self._hold_z = None
 
     def runtime_inputs(self, obs: Observation) -> dict[str, Any]:
         """What ``BCRuntime.act`` takes from an observation, except the time."""
@@ -115,15 +131,39 @@ class LearnedPolicy:
         return args
 
     def act(self, obs: Observation) -> JointTarget | None:
-        a = self.runtime.act(t=obs.t, **self.runtime_inputs(obs))
+        inputs = self.runtime_inputs(obs)
+        a = self.runtime.act(t=obs.t, **inputs)
         self.last_progress = a.progress
         if a.tip_target is not None:
             q_near = self._q_last if self._q_last is not None else obs.q
-            q = self._toward(self._handle_bound(a.tip_target), q_near)
+            self._tips.append(np.asarray(inputs["tip"][:3], dtype=np.float64))
+            q = self._toward(self._handle_bound(self._stall_rule(a.tip_target)), q_near)
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
+
+    def _stall_rule(self, tip_target: Any) -> Any:
+        """The tip target held at the measured tip's height where the tip has stalled near the rim
+        while the target lies lower and off to the side (the constants' comment says why); the
+        network's target otherwise. Unchanged where the anchor has no bowl estimate."""
+        target = np.array(tip_target, dtype=np.float64)
+        anchor = getattr(self.runtime, "anchor", None)
+        if anchor is None or anchor.centre_m is None or len(self._tips) < STALL_STEPS:
+            return target
+        tips = np.stack(self._tips)
+        tip = tips[-1]
+        blocked = target[2] < tip[2] - STALL_GAP_M and float(np.linalg.norm(target[:2] - tip[:2])) > STALL_GAP_M
+        if self._hold_z is None:
+            stalled = float(np.max(np.linalg.norm(tips - tip, axis=1))) < STALL_MOVE_M
+            if stalled and blocked and tip[2] < anchor.rim_z_m + STALL_RIM_BAND_M:
+                self._hold_z = float(tip[2])
+        elif not blocked:  # across: the network's target again
+            self._hold_z = None
+        if self._hold_z is not None:
+            target[2] = max(target[2], self._hold_z)
+            self.stall_holds += 1
+        return target
 
     def _handle_bound(self, tip_target: Any) -> Any:
         """The tip target with the dish tipped down as far as the handle needs over the estimated rim
@@ -165,7 +205,7 @@ class LearnedPolicy:
             info.update(anchor_m=[round(float(v), 4) for v in anchor.point_m], rim_gap_m=round(anchor.rim_gap_m, 4),
                         bowl_radius_m=round(anchor.radius_m, 4),
                         heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds,
-                        handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1))
+                        handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1), stall_holds=self.stall_holds)
         return info
 
 

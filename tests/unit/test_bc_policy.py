@@ -468,3 +468,49 @@ def test_the_handle_bound_tips_the_dish_down_until_the_bowl_itself_has_room_for_
     assert second[3] == pytest.approx(free[3] + first[3] - low[3] - HANDLE_PITCH_RELEASE_RAD)
     adapter.reset()
     assert adapter._handle_bound(free)[3] == free[3] and adapter.handle_pitch_max_deg == 0.0
+
+
+def test_the_stall_rule_goes_across_first_where_the_tip_stalls_near_the_rim_with_its_target_below() -> None:
+    """Seen water, validation seed 1505920000: the dish stalled at the rim height (the layer braked
+    every plan: its back would have come down onto the rim) while the network asked again and again
+    for a target 20 mm lower and 21 mm further in. The adapter then holds the target at the tip's
+    height until the tip is across; elsewhere it leaves the network's target alone."""
+    from imrl_ctrl.policy_factory import STALL_GAP_M, STALL_STEPS
+    from policies.scene_anchor import ScoopAnchor
+
+    centre = np.array([0.15, -0.30])
+    anchor = ScoopAnchor(point_m=np.array([0.16, -0.29, 0.04]), rim_gap_m=0.028, xy=(0.5, 0.5), floor_z_m=0.006,
+                         radius_m=0.058, centre_m=centre)  # rim at 0.068
+
+    class Runtime:
+        def __init__(self) -> None:
+            self.anchor = anchor
+
+        def reset(self, *, seed: int | None = None) -> None:
+            pass
+
+    adapter = LearnedPolicy(Runtime(), "test")
+    stuck = np.array([0.156, -0.266, 0.060])
+    wanted = np.array([0.155, -0.288, 0.040, 0.40, -0.30])
+    for i in range(STALL_STEPS):
+        adapter._tips.append(stuck + [0.0, 0.0, 1e-4 * i])
+        out = adapter._stall_rule(wanted)
+        if i < STALL_STEPS - 1:
+            assert np.array_equal(out, wanted)  # not yet stalled for long enough
+    assert out[2] == pytest.approx(stuck[2] + 1e-4 * (STALL_STEPS - 1)) and np.array_equal(out[[0, 1, 3, 4]],
+                                                                                            wanted[[0, 1, 3, 4]])
+    adapter._tips.append(np.array([0.155, -0.280, 0.060]))  # moving across: still held, though no longer stalled
+    assert adapter._stall_rule(wanted)[2] > wanted[2] and adapter.stall_holds == 2
+    adapter._tips.append(np.array([0.155, -0.288 + STALL_GAP_M / 2, 0.060]))  # across: the target goes down
+    assert np.array_equal(adapter._stall_rule(wanted), wanted)
+
+    for tips, target in (
+        ([stuck] * STALL_STEPS, np.array([*stuck[:2] + 0.002, 0.040, 0.4, -0.3])),  # straight below: no hold
+        ([stuck] * STALL_STEPS, np.array([*wanted[:2], 0.058, 0.4, -0.3])),  # barely lower: no hold
+        ([stuck + [0, 0, 0.04]] * STALL_STEPS, wanted),  # 32 mm over the rim (the path in): no hold
+        ([stuck + [0.002 * i, 0, 0] for i in range(STALL_STEPS)], wanted),  # moving: no hold
+    ):
+        adapter.reset()
+        adapter._tips.extend(tips)
+        assert np.array_equal(adapter._stall_rule(target), target), (tips, target)
+    assert adapter.stall_holds == 0

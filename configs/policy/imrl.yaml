@@ -79,4 +79,6 @@ bc:
     train_filter: train
     valid_filter: valid
     success_only: true         # the expert's 9 unsuccessful training demos are left out (72 of 81 train)
+    augment_copies: 0          # N > 0: the trunk also encodes N augmented copies of every frame (bc.data.augment:
+                               # shift, crop, colour jitter, channel gain, blur; no flip); 4 was no better closed loop
   storage: fp16                # the deployable checkpoint's weights (the model is rounded to it before evaluation)

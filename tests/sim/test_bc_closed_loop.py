@@ -66,6 +66,27 @@ def test_bc_stage_alone_trains_on_an_existing_representation(smoke_policy: Path,
     assert train_main(argv) == 2  # a trained policy is never overwritten
 
 
+def test_bc_with_augmented_copies_trains_on_them(
+    smoke_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """bc.data.augment_copies: the trunk encodes that many augmented copies of every training frame
+    and each sample draws from them, so the same seed trains other weights than without copies."""
+    rep = smoke_policy / "representation" / "checkpoints" / "last"
+    demos = smoke_policy / "smoke_data" / "demos.hdf5"
+    base = ["--stage", "bc", "--set", f"bc.representation_checkpoint={rep}", "--set", f"bc.data.demos={demos}",
+            "--set", "bc.data.success_only=false", "--set", "bc.optim.epochs=2", "--set", "bc.storage=fp32"]
+    weights = []
+    for copies in (0, 2):
+        out = tmp_path / f"bc{copies}"
+        assert train_main([*base, "--out", str(out), "--set", f"bc.data.augment_copies={copies}"]) == 0
+        log = capsys.readouterr().out
+        assert ("2 augmented copies of every training frame" in log) == (copies == 2)
+        doc = json.loads((out / "policy" / "checkpoint.json").read_text())
+        assert doc["config"]["bc"]["data"]["augment_copies"] == copies
+        weights.append((out / "policy" / "model.safetensors").read_bytes())
+    assert weights[0] != weights[1]
+
+
 def test_smoke_policy_scoops_end_to_end_through_the_executor(
     smoke_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

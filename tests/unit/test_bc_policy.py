@@ -493,7 +493,7 @@ def test_the_stall_rule_goes_across_first_where_the_tip_stalls_near_the_rim_with
     stuck = np.array([0.156, -0.266, 0.060])
     wanted = np.array([0.155, -0.288, 0.040, 0.40, -0.30])
     for i in range(STALL_STEPS):
-        adapter._tips.append(stuck + [0.0, 0.0, 1e-4 * i])
+        adapter._tips.append(stuck + np.array([0.0, 0.0, 1e-4 * i]))
         out = adapter._stall_rule(wanted)
         if i < STALL_STEPS - 1:
             assert np.array_equal(out, wanted)  # not yet stalled for long enough
@@ -507,8 +507,8 @@ def test_the_stall_rule_goes_across_first_where_the_tip_stalls_near_the_rim_with
     for tips, target in (
         ([stuck] * STALL_STEPS, np.array([*stuck[:2] + 0.002, 0.040, 0.4, -0.3])),  # straight below: no hold
         ([stuck] * STALL_STEPS, np.array([*wanted[:2], 0.058, 0.4, -0.3])),  # barely lower: no hold
-        ([stuck + [0, 0, 0.04]] * STALL_STEPS, wanted),  # 32 mm over the rim (the path in): no hold
-        ([stuck + [0.002 * i, 0, 0] for i in range(STALL_STEPS)], wanted),  # moving: no hold
+        ([stuck + np.array([0.0, 0.0, 0.04])] * STALL_STEPS, wanted),  # 32 mm over the rim (the path in): no hold
+        ([stuck + np.array([0.002 * i, 0.0, 0.0]) for i in range(STALL_STEPS)], wanted),  # moving: no hold
     ):
         adapter.reset()
         adapter._tips.extend(tips)

@@ -57,3 +57,19 @@ def test_missing_demos_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixtu
                   "--out", str(tmp_path / "o")], capsys)
     assert str(missing) in err and "imrl-record" in err
     assert not (tmp_path / "o" / "policy").exists()
+
+
+def test_the_bundled_policy_was_trained_by_the_shipped_config() -> None:
+    """The README's from-scratch command (imrl-train with configs/policy/imrl.yaml) makes the bundled
+    policy: its checkpoint records exactly that config, both stages, and no older representation."""
+    import json
+
+    from imrl_ctrl.config import CONFIG_ROOT, read_yaml
+    from policies.config import PolicyTrainConfig
+    from policies.runtime import BUNDLED_POLICY
+
+    shipped = PolicyTrainConfig.model_validate(read_yaml(CONFIG_ROOT / "policy" / "imrl.yaml")[1])
+    doc = json.loads((BUNDLED_POLICY / "checkpoint.json").read_text())["config"]
+    assert doc["representation"] == shipped.representation.model_dump(mode="json")
+    assert doc["bc"] == shipped.bc.model_dump(mode="json")
+    assert doc["bc"]["representation_checkpoint"] is None  # the representation its own run trained

@@ -122,7 +122,8 @@ def load_bc_data(
 
     keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "rim_gap", "t_rel", "xy", "progress")
     parts: dict[str, list[Any]] = {key: [] for key in keys}
-    views: dict[str, list[list[torch.Tensor]]] = {side: [[] for _ in range(copies)] for side in ("wrist", "env")}
+    n_aug = copies if augment is not None else 0
+    views: dict[str, list[list[torch.Tensor]]] = {side: [[] for _ in range(n_aug)] for side in ("wrist", "env")}
     hist: list[NDArray[np.int64]] = []
     lengths: list[int] = []
     found: list[bool] = []
@@ -150,7 +151,7 @@ def load_bc_data(
             parts["tip_targets"].append(torch.as_tensor(d.tip_targets, dtype=torch.float32))
             parts["wrist_f"].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px))
             parts["env_f"].append(encode(encoder, d.obs["env_rgb"], size_px))
-            for c in range(copies if augment is not None else 0):
+            for c in range(n_aug):
                 views["wrist"][c].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px, augment=augment))
                 views["env"][c].append(encode(encoder, d.obs["env_rgb"], size_px, augment=augment))
             parts["q"].append(torch.as_tensor(d.obs["joint_pos"], dtype=torch.float32))
@@ -167,7 +168,7 @@ def load_bc_data(
     if torch.isnan(cat["xy"]).all():
         raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
     stacked: dict[str, torch.Tensor] = {}
-    if views["wrist"] and views["wrist"][0]:
+    if n_aug:
         for side in ("wrist", "env"):
             stacked[side] = torch.stack([cat[f"{side}_f"]] + [torch.cat(v) for v in views[side]])
             cat[f"{side}_f"] = stacked[side][0]

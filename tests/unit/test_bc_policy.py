@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -416,6 +417,20 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)
 
 
+def _adapter_on(anchor: Any) -> LearnedPolicy:
+    """The learned policy's adapter over a stand-in runtime whose only state is this scoop's anchor
+    (what the handle bound and the stall rule read)."""
+
+    class Runtime:
+        def __init__(self) -> None:
+            self.anchor = anchor
+
+        def reset(self, *, seed: int | None = None) -> None:
+            pass
+
+    return LearnedPolicy(Runtime(), "test")
+
+
 def test_the_handle_bound_tips_the_dish_down_until_the_bowl_itself_has_room_for_the_handle() -> None:
     """Where the handle would pass the rim too low (Quickstart seed 4's third scoop: the layer braked
     every plan until the timeout), the adapter tips the dish further down on the bowl as perceived
@@ -452,14 +467,7 @@ def test_the_handle_bound_tips_the_dish_down_until_the_bowl_itself_has_room_for_
     anchor = ScoopAnchor(point_m=np.array([*centre, 0.04]), rim_gap_m=rim - 0.04, xy=(0.5, 0.5), floor_z_m=0.006,
                          radius_m=radius, centre_m=centre)
 
-    class Runtime:
-        def __init__(self) -> None:
-            self.anchor = anchor
-
-        def reset(self, *, seed: int | None = None) -> None:
-            pass
-
-    adapter = LearnedPolicy(Runtime(), "test")
+    adapter = _adapter_on(anchor)
     low = np.array([centre[0] - 0.01, centre[1], 0.035, 0.2, 0.0])  # the handle 14 mm into the rim
     first = adapter._handle_bound(low)
     assert first[3] > low[3] and adapter.handle_pitch_max_deg > 0.0
@@ -482,14 +490,7 @@ def test_the_stall_rule_goes_across_first_where_the_tip_stalls_near_the_rim_with
     anchor = ScoopAnchor(point_m=np.array([0.16, -0.29, 0.04]), rim_gap_m=0.028, xy=(0.5, 0.5), floor_z_m=0.006,
                          radius_m=0.058, centre_m=centre)  # rim at 0.068
 
-    class Runtime:
-        def __init__(self) -> None:
-            self.anchor = anchor
-
-        def reset(self, *, seed: int | None = None) -> None:
-            pass
-
-    adapter = LearnedPolicy(Runtime(), "test")
+    adapter = _adapter_on(anchor)
     stuck = np.array([0.156, -0.266, 0.060])
     wanted = np.array([0.155, -0.288, 0.040, 0.40, -0.30])
     for i in range(STALL_STEPS):

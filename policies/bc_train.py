@@ -50,7 +50,7 @@ from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import Augment, DataError
 from policies.demos import DemoFile, DemoFormatError
 from policies.representation import RepresentationModel
-from policies.runtime import POLICY_KIND, encode, scoop_xy
+from policies.runtime import POLICY_KIND, WALL_CLEARANCE_M, encode, room_scale, scoop_xy
 from policies.scene_anchor import scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 from policies.train import write_csv
@@ -62,7 +62,8 @@ class BCData:
 
     wrist_f, env_f: (N, F) encoder features; q, actions: (N, 6) [rad]; tip, tip_targets: (N, 5) the
     tip at q and at the action (x, y, z [m], pitch, yaw [rad]); anchor: (N, 5) the demo's scoop
-    anchor (x, y, z [m], 0, 0), NaN where none was found; rim_gap: (N,) [m] the rim above it; t_rel:
+    anchor's reference (x, y, z [m], 0, yaw or 0; ``ScoopAnchor.reference``), NaN where none was found;
+    level: (N,) [m] its level input (the rim over the scoop point, or the food over the floor); t_rel:
     (N,) [s] since the demo's first step; xy: (N, 2) the demo's scoop point; progress: (N,) in
     [0, 1]; hist: (N, k) indices of each step's history, oldest first; demos: names; lengths:
     steps per demo."""
@@ -74,7 +75,7 @@ class BCData:
     tip: torch.Tensor
     tip_targets: torch.Tensor
     anchor: torch.Tensor
-    rim_gap: torch.Tensor
+    level: torch.Tensor
     t_rel: torch.Tensor
     xy: torch.Tensor
     progress: torch.Tensor
@@ -87,6 +88,12 @@ class BCData:
     #: views of it), [1:] the augmented copies (``bc.data.augment_copies``); None without copies
     wrist_views: torch.Tensor | None = None
     env_views: torch.Tensor | None = None
+    #: (N,) the lowest the measured tip has been in its demo up to each step, base frame z [m]
+    low: torch.Tensor | None = None
+    #: per demo: the room ahead of its anchor along the heading, to the wall clearance [m] (NaN: none)
+    room: list[float] | None = None
+    #: (N,) each step's horizontal scale (``bc.model.room_scale``): offsets are divided by it; None: 1
+    hscale: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -114,13 +121,16 @@ def load_bc_data(
     heading: bool = False,
     augment: Augment | None = None,
     copies: int = 0,
+    anchor_z: str = "surface",
 ) -> BCData:
     """Read and encode the demos ``names`` of the file at ``path``. ``heading``: each anchor carries
-    its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0. ``copies`` > 0:
+    its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0. ``anchor_z``: the
+    anchor's reference height and level input (``bc.model.anchor_z``). ``copies`` > 0:
     the trunk also encodes that many draws of ``augment`` of every frame (``BCData.wrist_views``)."""
     from tqdm import tqdm
 
-    keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "rim_gap", "t_rel", "xy", "progress")
+    keys = ("wrist_f", "env_f", "q", "actions", "tip", "tip_targets", "anchor", "level", "t_rel", "xy", "progress",
+            "low")
     parts: dict[str, list[Any]] = {key: [] for key in keys}
     n_aug = copies if augment is not None else 0
     views: dict[str, list[list[torch.Tensor]]] = {side: [[] for _ in range(n_aug)] for side in ("wrist", "env")}
@@ -128,6 +138,7 @@ def load_bc_data(
     lengths: list[int] = []
     found: list[bool] = []
     radius: list[float] = []
+    room: list[float] = []
     offset = 0
     if not names:
         raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
@@ -143,11 +154,15 @@ def load_bc_data(
             T_cam = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
             anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T_cam, segmenter)
             yaw = anchor.heading_rad if anchor is not None and heading else 0.0
-            a5 = [*anchor.point_m, 0.0, yaw] if anchor is not None else [np.nan] * TIP_DIM
+            ref, level = anchor.reference(anchor_z) if anchor is not None else (None, np.nan)
+            a5 = [*ref, 0.0, yaw] if ref is not None else [np.nan] * TIP_DIM
             radius.append(anchor.radius_m if anchor is not None and anchor.radius_m > 0 else np.nan)
+            ahead = anchor.room_ahead_m(WALL_CLEARANCE_M) if anchor is not None else None
+            room.append(ahead if ahead is not None else np.nan)
             parts["anchor"].append(torch.tensor([a5] * n, dtype=torch.float32))
-            parts["rim_gap"].append(torch.full((n,), anchor.rim_gap_m if anchor is not None else np.nan))
+            parts["level"].append(torch.full((n,), level))
             parts["tip"].append(torch.as_tensor(d.obs["tip_pose"], dtype=torch.float32))
+            parts["low"].append(torch.cummin(parts["tip"][-1][:, 2], dim=0).values)
             parts["tip_targets"].append(torch.as_tensor(d.tip_targets, dtype=torch.float32))
             parts["wrist_f"].append(encode(encoder, d.obs["eye_in_hand_rgb"], size_px))
             parts["env_f"].append(encode(encoder, d.obs["env_rgb"], size_px))
@@ -173,7 +188,7 @@ def load_bc_data(
             stacked[side] = torch.stack([cat[f"{side}_f"]] + [torch.cat(v) for v in views[side]])
             cat[f"{side}_f"] = stacked[side][0]
     return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
-                  scoop_point_found=found, radius=radius,
+                  scoop_point_found=found, radius=radius, room=room,
                   wrist_views=stacked.get("wrist"), env_views=stacked.get("env"))
 
 
@@ -181,40 +196,64 @@ def load_bc_data(
 class SceneDefaults:
     """What stands in for a scoop point or anchor the segmenter did not find: the training demos'
     means. xy (2,) normalised image coordinates; anchor (5,) (x, y, z [m], 0, heading [rad] or 0);
-    rim_gap [m]."""
+    level [m]."""
 
     xy: torch.Tensor
     anchor: torch.Tensor
-    rim_gap: float
+    level: float
     radius: float = 0.0
 
     @staticmethod
     def of(data: BCData) -> SceneDefaults:
         return SceneDefaults(torch.nanmean(data.xy, dim=0), torch.nan_to_num(torch.nanmean(data.anchor, dim=0)),
-                             float(torch.nan_to_num(torch.nanmean(data.rim_gap))),
+                             float(torch.nan_to_num(torch.nanmean(data.level))),
                              float(np.nanmean(data.radius)) if len(data.radius) else 0.0)
 
     def fill(self, data: BCData) -> None:
         data.xy[torch.isnan(data.xy).any(-1)] = self.xy
         data.anchor[torch.isnan(data.anchor).any(-1)] = self.anchor
-        data.rim_gap[torch.isnan(data.rim_gap)] = self.rim_gap
+        data.level[torch.isnan(data.level)] = self.level
 
 
 def _targets(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     """The demonstrated next targets of steps ``idx`` as the mixture models them (unnormalised)."""
     if cfg.model.action == ANCHORED:
-        return action_from_target(data.tip_targets[idx], ref, ANCHORED)
+        return _unscaled(action_from_target(data.tip_targets[idx], ref, ANCHORED), data, idx)
     return action_from_target(data.actions[idx], ref, cfg.model.action)
 
 
+def _unscaled(rel: torch.Tensor, data: BCData, idx: torch.Tensor) -> torch.Tensor:
+    """Tip offsets (B, ..., 5) relative to the anchor with their horizontal part divided by each
+    step's scale (``BCData.hscale``): the demonstrated scoop as it would be with the median room."""
+    if data.hscale is None:
+        return rel
+    s = data.hscale[idx].reshape(-1, *([1] * (rel.ndim - 1)))
+    return torch.cat([rel[..., :2] / s, rel[..., 2:]], dim=-1)
+
+
 def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch.Tensor | None) -> torch.Tensor | None:
-    """The anchored network's extra inputs: the last k tip poses relative to the anchor, the rim gap."""
+    """The anchored network's extra inputs: the last k tip poses relative to the anchor, its level
+    and (``bc.model.lowest_input``) the lowest tip height so far relative to the anchor."""
     if cfg.model.action != ANCHORED:
         return None
-    rel = action_from_target(data.tip[data.hist[idx]], data.anchor[idx][:, None, :], ANCHORED)
+    rel = _unscaled(action_from_target(data.tip[data.hist[idx]], data.anchor[idx][:, None, :], ANCHORED), data, idx)
     if tip_noise is not None:
         rel = rel + tip_noise
-    return torch.cat([rel.reshape(len(idx), -1), data.rim_gap[idx][:, None]], dim=-1)
+    parts = [rel.reshape(len(idx), -1), data.level[idx][:, None]]
+    if cfg.model.lowest_input:
+        if data.low is None:
+            raise ValueError("bc.model.lowest_input needs each step's lowest tip so far (BCData.low)")
+        low = data.low[idx] - data.anchor[idx][:, 2]
+        if tip_noise is not None:  # the newest tip's height noise: the lowest is never above it
+            low = torch.minimum(low + tip_noise[:, -1, 2], rel[:, -1, 2])
+        parts.append(low[:, None])
+    return torch.cat(parts, dim=-1)
+
+
+def _demo_scales(data: BCData, train_room: float) -> torch.Tensor:
+    """Each step's horizontal scale: its demo's room over the median room (``room_scale``)."""
+    per_demo = [room_scale(r if r == r else None, train_room) for r in (data.room or [])]
+    return torch.cat([torch.full((n,), s, dtype=torch.float32) for s, n in zip(per_demo, data.lengths, strict=True)])
 
 
 def _features(
@@ -342,13 +381,15 @@ def save_policy(
     meta: dict[str, Any],
     *,
     default_anchor_m: list[float] | None = None,
-    default_rim_gap_m: float = 0.0,
+    default_level_m: float = 0.0,
     train_radius_m: float = 0.0,
+    train_room_m: float = 0.0,
 ) -> dict[str, Any]:
     """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
-    ``default_xy``, ``default_anchor_m`` (3,) and ``default_rim_gap_m``: what the runtime uses where
-    its segmenter finds no food (the training demos' means); ``train_radius_m``: the demos' bowl
-    radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl)."""
+    ``default_xy``, ``default_anchor_m`` (3,, the anchor's reference) and ``default_level_m``: what the
+    runtime uses where its segmenter finds no food (the training demos' means); ``train_radius_m``: the demos' bowl
+    radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl);
+    ``train_room_m``: the demos' median room ahead of the anchor (``bc.model.room_scale``)."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -357,8 +398,9 @@ def save_policy(
         "max_steps": int(max_steps),
         "default_scoop_xy": [float(v) for v in default_xy],
         "default_anchor_m": [float(v) for v in (default_anchor_m or [0.0, 0.0, 0.0])[:3]],
-        "default_rim_gap_m": float(default_rim_gap_m),
+        "default_level_m": float(default_level_m),
         "train_radius_m": float(train_radius_m),
+        "train_room_m": float(train_room_m),
         "demos": demos,
     }
     model.eval()
@@ -401,15 +443,25 @@ def train_bc(
     heading = cfg.model.anchor_heading
     copies = cfg.data.augment_copies
     torch.manual_seed(o.seed + 1)  # the augmented copies' draws (Augment uses the global RNG)
+    anchor_z = cfg.model.anchor_z
     train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress, heading,
-                         Augment(cfg.data.augment, size) if copies else None, copies)
+                         Augment(cfg.data.augment, size) if copies else None, copies, anchor_z)
     valid = None
     if valid_names:
-        valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress, heading)
+        valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress, heading,
+                             anchor_z=anchor_z)
     defaults = SceneDefaults.of(train)
     for part in (train, valid):
         if part is not None:
             defaults.fill(part)
+    train_room = float(np.nanmedian(train.room)) if train.room and not np.isnan(train.room).all() else 0.0
+    if cfg.model.room_scale:
+        if train_room <= 0.0:
+            raise DataError(f"{cfg.data.demos}: bc.model.room_scale needs the bowl's rim in the demos' first frames; "
+                            "no training demo's anchor measured one")
+        for part in (train, valid):
+            if part is not None:
+                part.hscale = _demo_scales(part, train_room)
     log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
         f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos"
         + (f"; {copies} augmented copies of every training frame" if copies else ""))
@@ -458,8 +510,8 @@ def train_bc(
     demos = {"path": cfg.data.demos, "train": train_names, "valid": valid_names}
     meta = {"history": history, "final": final, "bc_seconds": seconds, "representation": representation_source}
     config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, defaults.xy.tolist(), demos, meta,
-                             default_anchor_m=defaults.anchor.tolist(), default_rim_gap_m=defaults.rim_gap,
-                             train_radius_m=defaults.radius)
+                             default_anchor_m=defaults.anchor.tolist(), default_level_m=defaults.level,
+                             train_radius_m=defaults.radius, train_room_m=train_room)
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

@@ -131,6 +131,26 @@ class BCModelConfig(_Strict):
         "through the most food): tip offsets along and across it, yaw relative to it; false: the base "
         "frame's axes and the absolute yaw",
     )
+    anchor_z: Literal["surface", "floor"] = Field(
+        default="surface",
+        description="an anchored policy's heights: surface: relative to the scoop point on the food, with the rim's "
+        "height over it as an input; floor: relative to the bowl's estimated floor, with the food's height over the "
+        "floor as the input (the demonstrated dive ends a few mm over the floor however deep the food lies, and a "
+        "bowl's rim says nothing about that in another bowl)",
+    )
+    room_scale: bool = Field(
+        default=False,
+        description="an anchored policy's scoop is scaled horizontally by the room ahead of the anchor along the "
+        "heading (to the wall clearance) over the demos' median room, never larger and at least half, in training "
+        "(each demo by its own room) and at run time; false: by the bowl's radius over the demos' at run time only. "
+        "The demonstrated drag runs to about that room, so a network's drag sized for the demos' bowl stalls at the "
+        "wall clamp of a small one",
+    )
+    lowest_input: bool = Field(
+        default=False,
+        description="an anchored policy also sees the lowest the tip has been this scoop (its height relative to the "
+        "anchor): the pose before the dive and the pose held after the lift look alike, and only this says which",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -146,6 +166,14 @@ class BCModelConfig(_Strict):
             )
         if self.anchor_heading and self.action != "anchored":
             raise ValueError(f"anchor_heading: true needs action: anchored (a {self.action!r} policy has no anchor)")
+        if self.room_scale and self.action != "anchored":
+            raise ValueError(f"room_scale: true needs action: anchored (a {self.action!r} policy has no anchor)")
+        if self.lowest_input and self.action != "anchored":
+            raise ValueError(f"lowest_input: true needs action: anchored (a {self.action!r} policy has no anchor)")
+        if self.anchor_z != "surface" and self.action != "anchored":
+            raise ValueError(
+                f"anchor_z: {self.anchor_z} needs action: anchored (a {self.action!r} policy has no anchor)"
+            )
         return self
 
 

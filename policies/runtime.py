@@ -116,6 +116,18 @@ def load_policy_model(folder: str | Path) -> tuple[PolicyModel, dict[str, Any]]:
     return model, doc
 
 
+#: the room scale's bounds (``bc.model.room_scale``): never larger than demonstrated, at least half
+ROOM_SCALE_MIN = 0.5
+
+
+def room_scale(room_m: float | None, train_room_m: float) -> float:
+    """The horizontal scale of a scoop whose anchor has ``room_m`` ahead (None: unknown, 1), the
+    demos' median being ``train_room_m``."""
+    if room_m is None or train_room_m <= 0.0:
+        return 1.0
+    return float(np.clip(room_m / train_room_m, ROOM_SCALE_MIN, 1.0))
+
+
 @dataclass(frozen=True)
 class RuntimeAction:
     """One step's output: q_target (6,) [rad] (a joint-target policy) or tip_target (5,) (x, y, z
@@ -152,18 +164,26 @@ class BCRuntime:
         self.train_demos: list[str] = list(cfg.get("demos", {}).get("train", []))
         self.anchored = self.bc_cfg.model.action == ANCHORED
         self.train_radius_m = float(cfg.get("train_radius_m", 0.0))
+        self.train_room_m = float(cfg.get("train_room_m", 0.0))
         self.heading = self.bc_cfg.model.anchor_heading
-        point = np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64)
-        self.default_anchor = ScoopAnchor(  # no food seen: the demos' mean point, the preferred heading
-            point_m=point,
-            rim_gap_m=float(cfg.get("default_rim_gap_m", 0.0)),
-            xy=self.default_xy,
-            heading_rad=float(np.arctan2(point[1], point[0]) + np.deg2rad(HEADING_OFFSETS_DEG[0])),
-        )
+        self.anchor_z = self.bc_cfg.model.anchor_z
+        self.lowest_input = self.bc_cfg.model.lowest_input
+        self.default_anchor = self._default_anchor(cfg)
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
         self._gen = torch.Generator()
         self.reset(seed=seed)
+
+    def _default_anchor(self, cfg: dict[str, Any]) -> ScoopAnchor:
+        """No food seen: the demos' mean reference and level, the preferred heading (a checkpoint of a
+        surface-anchored policy from before ``default_level_m`` stored its level as the rim gap)."""
+        ref = np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64)
+        level = float(cfg.get("default_level_m", cfg.get("default_rim_gap_m", 0.0)))
+        heading = float(np.arctan2(ref[1], ref[0]) + np.deg2rad(HEADING_OFFSETS_DEG[0]))
+        if self.anchor_z == "floor":  # the reference is the floor under the point, the level the food's height
+            return ScoopAnchor(point_m=ref + np.array([0.0, 0.0, level]), rim_gap_m=0.0, xy=self.default_xy,
+                               floor_z_m=float(ref[2]), heading_rad=heading)
+        return ScoopAnchor(point_m=ref, rim_gap_m=level, xy=self.default_xy, heading_rad=heading)
 
     def reset(self, *, seed: int | None = None) -> None:
         """A new scoop: forget the history and the scoop point; reseed sampling."""
@@ -172,6 +192,7 @@ class BCRuntime:
         self._xy: tuple[float, float] | None = None
         self._anchor: ScoopAnchor | None = None
         self._tip: deque[NDArray[np.float64]] = deque(maxlen=self.k)
+        self._low = np.inf  # the lowest tip height this scoop, base frame [m]
         self.scoop_point_found: bool | None = None
         self._t0: float | None = None
         self._step = 0
@@ -191,9 +212,14 @@ class BCRuntime:
         return self._anchor
 
     def _scale(self, anchor: ScoopAnchor) -> NDArray[np.float64]:
-        """How the demonstrated scoop is scaled in this bowl, per tip dimension: horizontally by the
+        """How the demonstrated scoop is scaled in this bowl, per tip dimension. With
+        ``bc.model.room_scale``: horizontally by the room ahead of the anchor (``room_scale``). Else
+        horizontally by the
         bowl's radius over the demos' where it is smaller (a scoop sized for the demos' bowl would
         reach a small bowl's walls), never larger; heights and angles as demonstrated."""
+        if self.bc_cfg.model.room_scale:  # by the room ahead, as the training scaled each demo
+            s = room_scale(anchor.room_ahead_m(WALL_CLEARANCE_M), self.train_room_m)
+            return np.array([s, s, 1.0, 1.0, 1.0])
         s = 1.0
         if anchor.radius_m > 0.0 and self.train_radius_m > 0.0:
             s = min(1.0, anchor.radius_m / self.train_radius_m)
@@ -233,11 +259,16 @@ class BCRuntime:
             if tip_a.shape != (TIP_DIM,) or not np.isfinite(tip_a).all():
                 raise ValueError(f"an anchored policy needs the tip pose (x, y, z, pitch, yaw) at q, got {tip!r}")
             anchor = self._scoop_anchor(env_rgb, env_depth, env_camera)
-            ref = np.array([*anchor.point_m, 0.0, anchor.heading_rad if self.heading else 0.0])
+            point, level = anchor.reference(self.anchor_z)
+            ref = np.array([*point, 0.0, anchor.heading_rad if self.heading else 0.0])
             scale = self._scale(anchor)
             self._tip.append(action_from_target(tip_a, ref, ANCHORED) / scale)
             tips = [self._tip[0]] * (self.k - len(self._tip)) + list(self._tip)
-            extra = torch.tensor([[*np.concatenate(tips), anchor.rim_gap_m]], dtype=torch.float32)
+            inputs = [*np.concatenate(tips), level]
+            if self.lowest_input:
+                self._low = min(self._low, float(tip_a[2]))
+                inputs.append(self._low - float(point[2]))
+            extra = torch.tensor([inputs], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)
         if self._t0 is None:
             self._t0 = t

@@ -99,6 +99,31 @@ class ScoopAnchor:
         """The rim's height in the base frame [m] (the anchor's height plus ``rim_gap_m``)."""
         return float(self.point_m[2]) + self.rim_gap_m
 
+    def room_ahead_m(self, clearance_m: float) -> float | None:
+        """How far the tip can go from the point along the heading before it comes within
+        ``clearance_m`` of the estimated wall (a circle of the estimated radius; a square bowl's is
+        its inscribed one) [m]; None without a bowl estimate or where the point is already that near."""
+        if self.centre_m is None or self.radius_m <= clearance_m:
+            return None
+        p = np.asarray(self.point_m[:2], dtype=np.float64) - self.centre_m
+        u = np.array([np.cos(self.heading_rad), np.sin(self.heading_rad)])
+        r = self.radius_m - clearance_m
+        pu, pp = float(p @ u), float(p @ p)
+        if pp >= r * r:
+            return None
+        return -pu + float(np.sqrt(pu * pu - pp + r * r))
+
+    def reference(self, z: str = "surface") -> tuple[NDArray[np.float64], float]:
+        """What an anchored policy's tip poses are relative to, and its level input, for
+        ``bc.model.anchor_z`` = z: surface: the scoop point and the rim's height over it; floor: the
+        scoop point lowered to the estimated floor and the food's height over the floor [m]."""
+        point = np.asarray(self.point_m, dtype=np.float64)
+        if z == "floor":
+            return np.array([point[0], point[1], self.floor_z_m]), float(point[2] - self.floor_z_m)
+        if z != "surface":
+            raise ValueError(f"anchor_z must be 'surface' or 'floor', got {z!r}")
+        return point.copy(), float(self.rim_gap_m)
+
 
 def _corners_inside(
     xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float

@@ -197,7 +197,7 @@ def test_training_draws_each_frame_from_its_augmented_copies_and_evaluation_sees
     views = (torch.arange(n)[None, :, None] * 10.0 + torch.arange(copies + 1)[:, None, None]).expand(-1, -1, f)
     z = torch.zeros(n)
     data = BCData(wrist_f=views[0], env_f=views[0], q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
-                  tip=torch.zeros(n, 5), tip_targets=torch.zeros(n, 5), anchor=torch.zeros(n, 5), rim_gap=z,
+                  tip=torch.zeros(n, 5), tip_targets=torch.zeros(n, 5), anchor=torch.zeros(n, 5), level=z,
                   t_rel=z, xy=torch.zeros(n, 2), progress=z, hist=torch.stack([(torch.arange(n) - 1).clamp(min=0),
                   torch.arange(n)], dim=1), demos=["d"], lengths=[n], scoop_point_found=[True], radius=[0.06],
                   wrist_views=views.clone(), env_views=views.clone())
@@ -337,6 +337,172 @@ def test_an_anchored_frame_that_turns_with_the_heading_puts_the_offset_along_it(
     want_xy = anchor.point_m[:2] + 0.02 * np.array([np.cos(h), np.sin(h)])
     np.testing.assert_allclose(out.tip_target[:2], want_xy, atol=1e-4)
     assert out.tip_target[4] == pytest.approx(np.angle(np.exp(1j * (h + 0.1))), abs=1e-4)
+
+
+def test_a_floor_anchored_policy_dives_relative_to_the_floor_and_sees_the_food_height(tmp_path: Path) -> None:
+    """anchor_z: floor: the tip's height is relative to the estimated floor under the scoop point, and
+    the level input is the food's height over the floor; so the same network output puts the tip at
+    the same height over the floor in a thin and a thick layer of food (surface: at the same depth
+    below the food). Where no food is seen, the default anchor keeps the demos' floor and food height."""
+    from policies.scene_anchor import ScoopAnchor
+
+    thin = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.020]), rim_gap_m=0.034, xy=(0.5, 0.5), floor_z_m=0.006)
+    thick = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.040]), rim_gap_m=0.028, xy=(0.5, 0.5), floor_z_m=0.006)
+    ref, level = thin.reference("floor")
+    np.testing.assert_allclose(ref, [0.15, -0.30, 0.006])
+    assert level == pytest.approx(0.014)
+    ref, level = thin.reference("surface")
+    np.testing.assert_allclose(ref, thin.point_m)
+    assert level == pytest.approx(0.034)
+    with pytest.raises(ValueError, match="anchor_z"):
+        thin.reference("rim")
+    with pytest.raises(ValueError, match="anchor_z"):
+        BCModelConfig.model_validate({"action": "absolute", "anchor_z": "floor"})
+
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    obs = _anchored_obs(q0)
+    reached: dict[str, list[float]] = {}
+    for mode in ("floor", "surface"):
+        bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "anchor_z": mode}})
+        m = _model(bc)
+        with torch.no_grad():  # 25 mm over the reference, the dish level
+            m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.025, 0.0, 0.0], dtype=torch.float32))
+            m.bc.act_std.fill_(1e-6)
+        folder = tmp_path / mode
+        save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.007],
+                    default_level_m=0.02)
+        rt = load_runtime(folder)
+        seen: list[float] = []
+        forward = rt.model.bc.forward
+
+        def spy(*args: Any, _forward: Any = forward, _seen: list[float] = seen) -> Any:
+            _seen.append(float(args[-1][0, -1]))  # the extra inputs' last entry: the level
+            return _forward(*args)
+
+        rt.model.bc.forward = spy  # type: ignore[method-assign]
+        lp = LearnedPolicy(rt, mode)
+        inputs = lp.runtime_inputs(obs)
+        for anchor in (thin, thick):
+            rt.reset(seed=0)
+            rt._anchor = anchor  # the anchor this scoop measured
+            out = rt.act(t=1.0, **inputs)
+            assert out.tip_target is not None
+            reached.setdefault(mode, []).append(float(out.tip_target[2]))
+        want = [0.014, 0.034] if mode == "floor" else [0.034, 0.028]
+        np.testing.assert_allclose(seen, want, atol=1e-6)
+        d = rt.default_anchor
+        if mode == "floor":
+            assert d.floor_z_m == pytest.approx(0.007) and d.point_m[2] == pytest.approx(0.027)
+        else:
+            assert d.point_m[2] == pytest.approx(0.007) and d.rim_gap_m == pytest.approx(0.02)
+    np.testing.assert_allclose(reached["floor"], [0.031, 0.031], atol=1e-5)  # the floor + 25 mm, both
+    np.testing.assert_allclose(reached["surface"], [0.045, 0.065], atol=1e-5)  # each surface + 25 mm
+
+
+def test_the_lowest_input_remembers_the_dive_in_training_and_at_run_time(tmp_path: Path) -> None:
+    """lowest_input: the last extra input is the lowest tip height so far this scoop relative to the
+    anchor; in training, each demo's running minimum of its measured tip (never above the newest tip
+    the network sees, noise and all); at run time, the tips the runtime was given since its reset."""
+    from policies.bc_train import BCData, _extra
+
+    n = 6
+    tip = torch.zeros(n, 5)
+    tip[:, 2] = torch.tensor([0.15, 0.10, 0.03, 0.02, 0.06, 0.15])
+    anchor = torch.zeros(n, 5)
+    anchor[:, 2] = 0.03
+    z = torch.zeros(n)
+    data = BCData(wrist_f=torch.zeros(n, 3), env_f=torch.zeros(n, 3), q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
+                  tip=tip, tip_targets=tip.clone(), anchor=anchor, level=z, t_rel=z, xy=torch.zeros(n, 2),
+                  progress=z, hist=torch.stack([(torch.arange(n) - 1).clamp(min=0), torch.arange(n)], dim=1),
+                  demos=["d"], lengths=[n], scoop_point_found=[True], radius=[0.06],
+                  low=torch.cummin(tip[:, 2], dim=0).values)
+    on = BCTrainConfig.model_validate({"model": {"action": "anchored", "lowest_input": True}})
+    off = BCTrainConfig.model_validate({"model": {"action": "anchored"}})
+    idx = torch.arange(n)
+    x = _extra(on, data, idx, None)
+    assert x is not None and x.shape == (n, 2 * 5 + 2)
+    torch.testing.assert_close(x[:, -1], torch.tensor([0.12, 0.07, 0.0, -0.01, -0.01, -0.01]))
+    assert _extra(off, data, idx, None).shape == (n, 2 * 5 + 1)  # type: ignore[union-attr]
+    noise = torch.full((n, 2, 5), 0.05)
+    noise[:, -1, 2] = -0.04
+    xn = _extra(on, data, idx, noise)
+    assert xn is not None and bool((xn[:, -1] <= xn[:, 5 + 2] + 1e-9).all())  # never above the newest tip (its z)
+    with pytest.raises(ValueError, match="lowest_input"):
+        BCModelConfig.model_validate({"action": "delta", "lowest_input": True})
+
+    m = _model(on)
+    assert m.bc.extra_dim == 2 * 5 + 2
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
+    rt = load_runtime(folder)
+    seen: list[float] = []
+    forward = rt.model.bc.forward
+
+    def spy(*args: Any) -> Any:
+        seen.append(float(args[-1][0, -1]))
+        return forward(*args)
+
+    rt.model.bc.forward = spy  # type: ignore[method-assign]
+    from policies.scene_anchor import ScoopAnchor
+
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    for scoop in range(2):
+        rt.reset(seed=0)
+        rt._anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=0.006)
+        for i, height in enumerate([0.15, 0.05, 0.09] if scoop == 0 else [0.12]):
+            rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, height, 0.0, 0.0]))
+    np.testing.assert_allclose(seen, [0.12, 0.02, 0.02, 0.09], atol=1e-6)  # a new scoop forgets the old dive
+
+
+def test_the_room_scale_fits_the_demonstrated_drag_into_the_room_ahead_of_the_anchor(tmp_path: Path) -> None:
+    """room_scale: the room is the distance along the heading to the wall clearance circle; the scale
+    is that room over the demos' median, never above 1 nor below ROOM_SCALE_MIN; in training each
+    demo's horizontal offsets (targets and tip history) are divided by its own scale."""
+    from policies.bc_train import BCData, _demo_scales, _extra, _targets
+    from policies.runtime import ROOM_SCALE_MIN, room_scale
+    from policies.scene_anchor import ScoopAnchor
+
+    centre = np.array([0.15, -0.30])
+    a = ScoopAnchor(point_m=np.array([0.16, -0.30, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=0.006,
+                    radius_m=0.05, centre_m=centre, heading_rad=0.0)
+    assert a.room_ahead_m(0.02) == pytest.approx(0.02)  # 30 mm circle, 10 mm off centre along the heading
+    back = ScoopAnchor(point_m=a.point_m, rim_gap_m=0.03, xy=(0.5, 0.5), radius_m=0.05, centre_m=centre,
+                       heading_rad=np.pi)
+    assert back.room_ahead_m(0.02) == pytest.approx(0.04)
+    side = ScoopAnchor(point_m=a.point_m, rim_gap_m=0.03, xy=(0.5, 0.5), radius_m=0.05, centre_m=centre,
+                       heading_rad=np.pi / 2)
+    assert side.room_ahead_m(0.02) == pytest.approx(np.sqrt(0.03**2 - 0.01**2))
+    outside = ScoopAnchor(point_m=np.array([0.19, -0.30, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), radius_m=0.05,
+                          centre_m=centre)
+    assert outside.room_ahead_m(0.02) is None  # already within the clearance: no room to speak of
+    no_bowl = ScoopAnchor(point_m=a.point_m, rim_gap_m=0.03, xy=(0.5, 0.5))
+    assert no_bowl.room_ahead_m(0.02) is None
+    assert room_scale(0.02, 0.035) == pytest.approx(0.02 / 0.035)
+    assert room_scale(0.05, 0.035) == 1.0 and room_scale(0.005, 0.035) == ROOM_SCALE_MIN
+    assert room_scale(None, 0.035) == 1.0 and room_scale(0.02, 0.0) == 1.0
+
+    n = 4  # two demos of two steps: rooms 20 and 40 mm, median 30
+    tip = torch.zeros(n, 5)
+    tip[:, 0] = torch.tensor([0.01, 0.02, 0.01, 0.02])
+    z = torch.zeros(n)
+    data = BCData(wrist_f=torch.zeros(n, 3), env_f=torch.zeros(n, 3), q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
+                  tip=tip, tip_targets=tip.clone(), anchor=torch.zeros(n, 5), level=z, t_rel=z, xy=torch.zeros(n, 2),
+                  progress=z, hist=torch.tensor([[0, 0], [0, 1], [2, 2], [2, 3]]), demos=["a", "b"], lengths=[2, 2],
+                  scoop_point_found=[True, True], radius=[0.05, 0.05], room=[0.02, 0.04])
+    data.hscale = _demo_scales(data, 0.03)
+    torch.testing.assert_close(data.hscale, torch.tensor([2 / 3, 2 / 3, 1.0, 1.0]))
+    cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "room_scale": True}})
+    idx = torch.arange(n)
+    torch.testing.assert_close(_targets(cfg, data, idx, data.anchor)[:, 0], torch.tensor([0.015, 0.03, 0.01, 0.02]))
+    x = _extra(cfg, data, idx, None)
+    assert x is not None
+    torch.testing.assert_close(x[:, 5], torch.tensor([0.015, 0.03, 0.01, 0.02]))  # the newest tip's offset
+    with pytest.raises(ValueError, match="room_scale"):
+        BCModelConfig.model_validate({"action": "absolute", "room_scale": True})
+    folder = tmp_path / "policy"  # at run time: the anchor's room over the demos' median
+    save_policy(folder, _model(cfg), REP, cfg, ["a"], 20, [0.5, 0.5], {}, {}, train_room_m=0.03)
+    np.testing.assert_allclose(load_runtime(folder)._scale(a), [2 / 3, 2 / 3, 1.0, 1.0, 1.0])
 
 
 def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_scoop_point() -> None:

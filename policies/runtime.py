@@ -44,13 +44,10 @@ from policies.representation import RepresentationModel
 from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
-#: an anchored policy's dish never goes lower over the estimated bowl floor than this: as low as
-#: the demonstrations' lowest planned tip (floor + 7.1-7.2 mm in 84 of the 90 demos: the expert's
-#: floor + 5 mm and its 2 mm descent offset), since the expert dives to the floor however deep the
-#: food. At 10 mm (before 2026-12-22) a thin layer kept the tip over most of its food and the
-#: network, still short of its dive, held the target there (validation seed 1: 14/18 cells and 6/10
-#: of the 10-scoop run at 10 mm, 16/18 and 8/10 at 7 mm, the same weights) [m]
-FLOOR_CLEARANCE_M = 0.007
+#: an anchored policy's dish never goes lower over the estimated bowl floor than this: the
+#: demonstrations' lowest planned tip is floor + 7-8 mm, and the arm settles a few mm under its
+#: target when the layer brakes it there (its 2.5 mm margin then stops every scoop) [m]
+FLOOR_CLEARANCE_M = 0.010
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
 #: and a little [m]
 WALL_CLEARANCE_M = 0.02

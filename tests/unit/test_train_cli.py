@@ -70,6 +70,8 @@ def test_the_bundled_policy_was_trained_by_the_shipped_config() -> None:
 
     shipped = PolicyTrainConfig.model_validate(read_yaml(CONFIG_ROOT / "policy" / "imrl.yaml")[1])
     doc = json.loads((BUNDLED_POLICY / "checkpoint.json").read_text())["config"]
-    assert doc["representation"] == shipped.representation.model_dump(mode="json")
-    assert doc["bc"] == shipped.bc.model_dump(mode="json")
+    # read as the runtime reads it: an option added since the checkpoint was written takes its default
+    stored = PolicyTrainConfig.model_validate({"representation": doc["representation"], "bc": doc["bc"]})
+    assert stored.representation.model_dump(mode="json") == shipped.representation.model_dump(mode="json")
+    assert stored.bc.model_dump(mode="json") == shipped.bc.model_dump(mode="json")
     assert doc["bc"]["representation_checkpoint"] is None  # the representation its own run trained

@@ -212,11 +212,10 @@ class BCRuntime:
         return self._anchor
 
     def _scale(self, anchor: ScoopAnchor) -> NDArray[np.float64]:
-        """How the demonstrated scoop is scaled in this bowl, per tip dimension. With
-        ``bc.model.room_scale``: horizontally by the room ahead of the anchor (``room_scale``). Else
-        horizontally by the
-        bowl's radius over the demos' where it is smaller (a scoop sized for the demos' bowl would
-        reach a small bowl's walls), never larger; heights and angles as demonstrated."""
+        """How the demonstrated scoop is scaled in this bowl, per tip dimension; heights and angles
+        as demonstrated. With ``bc.model.room_scale``: horizontally by the room ahead of the anchor
+        (``room_scale``). Else horizontally by the bowl's radius over the demos' where it is smaller
+        (a scoop sized for the demos' bowl would reach a small bowl's walls), never larger."""
         if self.bc_cfg.model.room_scale:  # by the room ahead, as the training scaled each demo
             s = room_scale(anchor.room_ahead_m(WALL_CLEARANCE_M), self.train_room_m)
             return np.array([s, s, 1.0, 1.0, 1.0])

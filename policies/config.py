@@ -164,16 +164,12 @@ class BCModelConfig(_Strict):
                 f"absolute_inputs: false needs action: anchored (a {self.action!r} policy has no other input "
                 "that says where the spoon is)"
             )
-        if self.anchor_heading and self.action != "anchored":
-            raise ValueError(f"anchor_heading: true needs action: anchored (a {self.action!r} policy has no anchor)")
-        if self.room_scale and self.action != "anchored":
-            raise ValueError(f"room_scale: true needs action: anchored (a {self.action!r} policy has no anchor)")
-        if self.lowest_input and self.action != "anchored":
-            raise ValueError(f"lowest_input: true needs action: anchored (a {self.action!r} policy has no anchor)")
-        if self.anchor_z != "surface" and self.action != "anchored":
-            raise ValueError(
-                f"anchor_z: {self.anchor_z} needs action: anchored (a {self.action!r} policy has no anchor)"
-            )
+        if self.action != "anchored":  # the options of the anchor's frame, each at a value that needs one
+            for key, value in (("anchor_heading", self.anchor_heading), ("room_scale", self.room_scale),
+                               ("lowest_input", self.lowest_input), ("anchor_z", self.anchor_z != "surface")):
+                if value:
+                    shown = self.anchor_z if key == "anchor_z" else "true"
+                    raise ValueError(f"{key}: {shown} needs action: anchored (a {self.action!r} policy has no anchor)")
         return self
 
 

@@ -252,7 +252,7 @@ def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch
 
 def _demo_scales(data: BCData, train_room: float) -> torch.Tensor:
     """Each step's horizontal scale: its demo's room over the median room (``room_scale``)."""
-    per_demo = [room_scale(r if r == r else None, train_room) for r in (data.room or [])]
+    per_demo = [room_scale(None if np.isnan(r) else r, train_room) for r in (data.room or [])]
     return torch.cat([torch.full((n,), s, dtype=torch.float32) for s, n in zip(per_demo, data.lengths, strict=True)])
 
 

@@ -164,11 +164,12 @@ class BCModelConfig(_Strict):
                 f"absolute_inputs: false needs action: anchored (a {self.action!r} policy has no other input "
                 "that says where the spoon is)"
             )
-        if self.action != "anchored":  # the options of the anchor's frame, each at a value that needs one
-            for key, value in (("anchor_heading", self.anchor_heading), ("room_scale", self.room_scale),
-                               ("lowest_input", self.lowest_input), ("anchor_z", self.anchor_z != "surface")):
-                if value:
-                    shown = self.anchor_z if key == "anchor_z" else "true"
+        if self.action != "anchored":  # the options of the anchor's frame: (key, its value as written, needs one)
+            for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
+                                   ("room_scale", "true", self.room_scale),
+                                   ("lowest_input", "true", self.lowest_input),
+                                   ("anchor_z", self.anchor_z, self.anchor_z != "surface")):
+                if on:
                     raise ValueError(f"{key}: {shown} needs action: anchored (a {self.action!r} policy has no anchor)")
         return self
 

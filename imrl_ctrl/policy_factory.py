@@ -1,7 +1,8 @@
 """Which policy a run uses: ``bundled`` (the trained IMRL policy shipped in the package, the
 default), ``expert`` (the scripted demonstrator), ``expert_anchored`` (the demonstrator scooping at
 the anchor and heading the anchored policy measures: ``imrl-record``'s), or a policy checkpoint
-folder written by ``imrl-train`` (``OUT/bc/policy``)."""
+folder written by ``imrl-train`` (``OUT/bc/policy``; a Vis baseline's primitive: ``imrl-train --stage
+vis``, ``OUT/policy``)."""
 
 from __future__ import annotations
 
@@ -225,9 +226,19 @@ def make_policy(spec: str, policy_hz: float, seed: int, *, sample: bool = False)
             "imrl-train wrote (OUT/bc/policy)"
         )
     from policies.checkpoint import CheckpointError
+    from policies.primitive import Primitive, PrimitiveRuntime, is_primitive
     from policies.runtime import BUNDLED_POLICY, load_runtime
 
     path = BUNDLED_POLICY if spec == "bundled" else Path(spec)
+    if is_primitive(path):
+        try:
+            primitive = Primitive.load(path)
+        except CheckpointError as err:
+            raise PolicySpecError(f"policy {spec!r}: {err}") from None
+        return LearnedPolicy(PrimitiveRuntime(primitive), f"vis:{spec}"), (
+            f"Vis baseline (visual information only, open loop: the demos' median scoop on the measured anchor), "
+            f"{path}, {primitive.offsets.shape[0]} steps from {len(primitive.demos)} demos"
+        )
     try:
         runtime = load_runtime(path, sample=sample, seed=seed)
     except CheckpointError as err:

@@ -4,7 +4,8 @@ A sweep config (configs/sweep/*.yaml) lists ``variants`` (each an imrl-train con
 overrides) and ``seeds``; every (variant, seed) is one run, trained by ``imrl-train`` into its own
 folder ``OUT/VARIANT/seed-SEED`` (its log in ``train.log`` there), with the seed set on both stages
 (``representation.optim.seed``, ``bc.optim.seed``). A run whose policy checkpoint
-(``bc/policy/checkpoint.json``, written last by imrl-train) exists is finished and never redone; a
+(``bc/policy/checkpoint.json``, written last by imrl-train; ``policy/checkpoint.json`` for a Vis
+baseline's ``stage: vis``) exists is finished and never redone; a
 folder without it is continued with ``imrl-train --resume``. Then ``imrl-eval`` evaluates every
 run's policy (and ``eval.policies``, e.g. the expert) into ``OUT/eval``, resumable as ever.
 """
@@ -15,13 +16,14 @@ import contextlib
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from imrl_ctrl.config import CONFIG_ROOT, ConfigError
 
 RUN_DONE = Path("bc") / "policy" / "checkpoint.json"  # what imrl-train writes last: the run is finished
+VIS_DONE = Path("policy") / "checkpoint.json"  # the same for --stage vis
 SEED_KEYS = ("representation.optim.seed", "bc.optim.seed")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -36,6 +38,9 @@ class VariantConfig(_Strict):
     name: str = Field(description="the variant's folder under out (letters, digits, _ . -)")
     config: str = Field(default="imrl", description="a name in configs/policy/ or a YAML path")
     set: dict[str, Any] = Field(default_factory=dict, description="imrl-train --set KEY=VALUE overrides")
+    stage: Literal["all", "vis"] = Field(
+        default="all", description="imrl-train --stage: all (representation, then BC) or vis (the Vis baseline)"
+    )
 
     @field_validator("name")
     @classmethod
@@ -96,6 +101,7 @@ class TrainRun:
     seed: int
     folder: Path
     argv: tuple[str, ...]
+    done: Path = RUN_DONE  # relative to folder: the policy checkpoint imrl-train writes last
 
     @property
     def name(self) -> str:
@@ -103,11 +109,11 @@ class TrainRun:
 
     @property
     def policy(self) -> Path:
-        return self.folder / RUN_DONE.parent
+        return self.folder / self.done.parent
 
     @property
     def finished(self) -> bool:
-        return (self.folder / RUN_DONE).is_file()
+        return (self.folder / self.done).is_file()
 
 
 def _set_args(pairs: dict[str, Any]) -> list[str]:
@@ -126,8 +132,11 @@ def plan_runs(cfg: SweepConfig, out: Path) -> list[TrainRun]:
         for seed in cfg.seeds:
             folder = out / v.name / f"seed-{seed}"
             sets = {**cfg.set, **v.set, **dict.fromkeys(SEED_KEYS, seed)}
-            argv = (v.config, "--out", str(folder), *_set_args(sets))
-            runs.append(TrainRun(v.name, seed, folder, argv))
+            if v.stage == "vis":
+                runs.append(TrainRun(v.name, seed, folder, (v.config, "--stage", "vis", "--out", str(folder),
+                                                             *_set_args(sets)), VIS_DONE))
+            else:
+                runs.append(TrainRun(v.name, seed, folder, (v.config, "--out", str(folder), *_set_args(sets))))
     return runs
 
 

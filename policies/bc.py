@@ -10,7 +10,8 @@ the most likely mode, or sampled.
 ``BCNet`` is the policy network on IMRL's representation. Per step it sees the encoder features of
 the last k eye-in-hand frames and of the environment frame, the scoop point (x*, y*) and the last k
 joint positions (and, optionally, the time since the scoop's first step; an anchored network can
-leave out the joint positions and the scoop point, ``absolute_inputs: false``). Each frame's
+leave out the joint positions and the scoop point, ``absolute_inputs: false``; a joint-target one
+the scoop point, ``scoop_point_input: false``, the SCONE-like baseline's RGB-only input). Each frame's
 z = [z_vp, z_u, l] comes from the representation model's heads, which are fine-tuned by the BC loss;
 the image trunk stays at its representation-stage weights (``policies.bc_train`` caches its
 features). Two outputs: the mixture over the next joint target (as a delta from the current joint
@@ -209,6 +210,7 @@ class BCNet(nn.Module):
         z_dropout: float = 0.0,
         extra_dim: int = 0,
         absolute_inputs: bool = True,
+        scoop_point_input: bool = True,
     ) -> None:
         super().__init__()
         for key in ("vp_proj", "u_proj", "fullness_head"):
@@ -217,10 +219,11 @@ class BCNet(nn.Module):
         self.heads = heads
         self.frames, self.time_input, self.action_dim, self.feat_dim = frames, time_input, action_dim, feat_dim
         self.z_dropout, self.extra_dim, self.absolute_inputs = z_dropout, extra_dim, absolute_inputs
+        self.scoop_point_input = scoop_point_input and absolute_inputs
         if not absolute_inputs and not extra_dim:
             raise ValueError("a network without absolute inputs needs the anchored extra inputs (extra_dim > 0)")
         zf = frame_z_dim(z_vp_dim, z_u_dim)
-        absolute = 2 + frames * 6 if absolute_inputs else 0
+        absolute = (2 if self.scoop_point_input else 0) + frames * 6 if absolute_inputs else 0
         in_dim = frames * zf + zf + absolute + (1 if time_input else 0) + extra_dim
         layers: list[nn.Module] = []
         d = in_dim
@@ -261,13 +264,17 @@ class BCNet(nn.Module):
         """wrist_f (B, k, F) oldest first, env_f (B, F), scoop_xy (B, 2) normalised image coordinates,
         q_hist (B, k, 6) [rad] oldest first, t_s (B,) [s] since the scoop's first step; extra (B, E)
         the extra inputs (``extra_dim``), unnormalised. Without ``absolute_inputs`` scoop_xy and q_hist
-        are not read."""
+        are not read; without ``scoop_point_input`` scoop_xy is not."""
         b = wrist_f.shape[0]
         qn = (q_hist - self.q_mean) / self.q_std
         zw, ze = self.frame_z(wrist_f).reshape(b, -1), self.frame_z(env_f)
         if self.z_dropout > 0.0:  # only in training mode: F.dropout is the identity in eval
             zw, ze = F.dropout(zw, self.z_dropout, self.training), F.dropout(ze, self.z_dropout, self.training)
-        parts = [zw, ze, scoop_xy, qn.reshape(b, -1)] if self.absolute_inputs else [zw, ze]
+        parts = [zw, ze]
+        if self.scoop_point_input:
+            parts.append(scoop_xy)
+        if self.absolute_inputs:
+            parts.append(qn.reshape(b, -1))
         if self.time_input:
             parts.append((t_s / self.t_scale)[:, None])
         if self.extra_dim:
@@ -305,5 +312,6 @@ def policy_model_from(rep: RepresentationModel, model_cfg: BCModelConfig, input_
         z_dropout=model_cfg.z_dropout,
         extra_dim=extra_size(model_cfg.action, model_cfg.frames, model_cfg.lowest_input),
         absolute_inputs=model_cfg.absolute_inputs,
+        scoop_point_input=model_cfg.scoop_point_input,
     )
     return PolicyModel(rep.encoder, net, input_size_px)

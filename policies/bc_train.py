@@ -99,7 +99,7 @@ class BCData:
         return int(self.q.shape[0])
 
 
-def _demo_names(f: DemoFile, filter_key: str, success_only: bool) -> list[str]:
+def demo_names(f: DemoFile, filter_key: str, success_only: bool) -> list[str]:
     try:
         names = f.demos(filter_key)
         if success_only:
@@ -435,8 +435,8 @@ def train_bc(
     rep.eval()
     try:
         with DemoFile(cfg.data.demos) as f:
-            train_names = _demo_names(f, cfg.data.train_filter, cfg.data.success_only)
-            valid_names = _demo_names(f, cfg.data.valid_filter, False) if cfg.data.valid_filter else []
+            train_names = demo_names(f, cfg.data.train_filter, cfg.data.success_only)
+            valid_names = demo_names(f, cfg.data.valid_filter, False) if cfg.data.valid_filter else []
     except (OSError, DemoFormatError) as err:
         raise DataError(f"data.demos {cfg.data.demos}: {err} (record demos with imrl-record)") from None
     k = cfg.model.frames

@@ -125,6 +125,11 @@ class BCModelConfig(_Strict):
         "out (false): it sees the tip's pose relative to the anchor, and those two place the scoop in the "
         "demos' bowl",
     )
+    scoop_point_input: bool = Field(
+        default=True,
+        description="with absolute_inputs: feed the image-space scoop point (IMRL's interior-point search); false: "
+        "the network sees only the camera frames and the joint positions (the SCONE-like RGB-only baseline)",
+    )
     anchor_heading: bool = Field(
         default=False,
         description="an anchored policy's frame turns with the scoop's heading, measured with the anchor (the drag "
@@ -164,6 +169,9 @@ class BCModelConfig(_Strict):
                 f"absolute_inputs: false needs action: anchored (a {self.action!r} policy has no other input "
                 "that says where the spoon is)"
             )
+        if not self.scoop_point_input and not self.absolute_inputs:
+            raise ValueError("scoop_point_input: false needs absolute_inputs: true (without them no scoop point "
+                             "is fed anyway)")
         if self.action != "anchored":  # the options of the anchor's frame: (key, its value as written, needs one)
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
                                    ("room_scale", "true", self.room_scale),

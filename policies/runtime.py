@@ -128,6 +128,76 @@ def room_scale(room_m: float | None, train_room_m: float) -> float:
     return float(np.clip(room_m / train_room_m, ROOM_SCALE_MIN, 1.0))
 
 
+def default_anchor(cfg: dict[str, Any], anchor_z: str, default_xy: tuple[float, float]) -> ScoopAnchor:
+    """No food seen: the anchor at the demos' mean reference and level (a checkpoint config's
+    ``default_anchor_m``, ``default_level_m``), the preferred heading. A checkpoint of a
+    surface-anchored policy from before ``default_level_m`` stored its level as ``default_rim_gap_m``."""
+    ref = np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64)
+    level = float(cfg.get("default_level_m", cfg.get("default_rim_gap_m", 0.0)))
+    heading = float(np.arctan2(ref[1], ref[0]) + np.deg2rad(HEADING_OFFSETS_DEG[0]))
+    if anchor_z == "floor":  # the reference is the floor under the point, the level the food's height
+        return ScoopAnchor(point_m=ref + np.array([0.0, 0.0, level]), rim_gap_m=0.0, xy=default_xy,
+                           floor_z_m=float(ref[2]), heading_rad=heading)
+    return ScoopAnchor(point_m=ref, rim_gap_m=level, xy=default_xy, heading_rad=heading)
+
+
+def radius_scale(anchor: ScoopAnchor, train_radius_m: float) -> NDArray[np.float64]:
+    """Per tip dimension, how a scoop demonstrated in a bowl of ``train_radius_m`` is scaled in the
+    anchor's bowl: horizontally by the radius over the demos' where it is smaller (a scoop sized for
+    the demos' bowl would reach a small bowl's walls), never larger; heights and angles as demonstrated."""
+    s = 1.0
+    if anchor.radius_m > 0.0 and train_radius_m > 0.0:
+        s = min(1.0, anchor.radius_m / train_radius_m)
+    return np.array([s, s, 1.0, 1.0, 1.0])
+
+
+def bound_to_bowl(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> NDArray[np.float64]:
+    """The tip target (x, y, z, pitch, yaw) kept inside the bowl as perceived (in place, and
+    returned): the dish's lowest point (its back, when tipped up) ``FLOOR_CLEARANCE_M`` over the
+    estimated floor, and the dish inside the estimated wall (``keep_inside_wall``)."""
+    low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
+    tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
+    keep_inside_wall(tip_target, anchor)
+    return tip_target
+
+
+def keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> None:
+    """Keep the dish inside the estimated wall (in place): where the dish's back is no higher than
+    ``BACK_RIM_MARGIN_M`` over the rim, the whole dish moves toward the bowl's centre until its back
+    is ``BACK_WALL_CLEARANCE_M`` inside the wall (the expert's entry moves forward until the spoon
+    clears, the demos' backs stay 10 mm inside); then, below the rim, the tip keeps the dish's half
+    width and a margin from the wall."""
+    if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
+        return
+    rim_z = anchor.rim_z_m
+    pitch, yaw = float(tip_target[3]), float(tip_target[4])
+    if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
+        back = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * np.array([np.cos(yaw), np.sin(yaw)])
+        off = back - anchor.centre_m
+        d, room = float(np.linalg.norm(off)), anchor.radius_m - BACK_WALL_CLEARANCE_M
+        if d > room:
+            tip_target[:2] += off * (room / d - 1.0)
+    if tip_target[2] < rim_z:
+        off = tip_target[:2] - anchor.centre_m
+        d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
+        if d > room:
+            tip_target[:2] = anchor.centre_m + off * (room / d)
+
+
+def measure_anchor(
+    env_rgb: NDArray[np.uint8],
+    depth: NDArray[np.float32] | None,
+    camera: tuple[Any, Any] | None,
+    segmenter: Segmenter,
+    fallback: ScoopAnchor,
+) -> tuple[ScoopAnchor, bool]:
+    """The scoop anchor of an environment frame (``scoop_anchor``; an AnchorError without depth), and
+    whether food was found; ``fallback`` where none was."""
+    K, T = camera if camera is not None else (None, None)
+    found = scoop_anchor(env_rgb, depth, K, T, segmenter)
+    return (found, True) if found is not None else (fallback, False)
+
+
 @dataclass(frozen=True)
 class RuntimeAction:
     """One step's output: q_target (6,) [rad] (a joint-target policy) or tip_target (5,) (x, y, z
@@ -168,22 +238,11 @@ class BCRuntime:
         self.heading = self.bc_cfg.model.anchor_heading
         self.anchor_z = self.bc_cfg.model.anchor_z
         self.lowest_input = self.bc_cfg.model.lowest_input
-        self.default_anchor = self._default_anchor(cfg)
+        self.default_anchor = default_anchor(cfg, self.anchor_z, self.default_xy)
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
         self._gen = torch.Generator()
         self.reset(seed=seed)
-
-    def _default_anchor(self, cfg: dict[str, Any]) -> ScoopAnchor:
-        """No food seen: the demos' mean reference and level, the preferred heading (a checkpoint of a
-        surface-anchored policy from before ``default_level_m`` stored its level as the rim gap)."""
-        ref = np.asarray(cfg.get("default_anchor_m", [0.0, 0.0, 0.0]), dtype=np.float64)
-        level = float(cfg.get("default_level_m", cfg.get("default_rim_gap_m", 0.0)))
-        heading = float(np.arctan2(ref[1], ref[0]) + np.deg2rad(HEADING_OFFSETS_DEG[0]))
-        if self.anchor_z == "floor":  # the reference is the floor under the point, the level the food's height
-            return ScoopAnchor(point_m=ref + np.array([0.0, 0.0, level]), rim_gap_m=0.0, xy=self.default_xy,
-                               floor_z_m=float(ref[2]), heading_rad=heading)
-        return ScoopAnchor(point_m=ref, rim_gap_m=level, xy=self.default_xy, heading_rad=heading)
 
     def reset(self, *, seed: int | None = None) -> None:
         """A new scoop: forget the history and the scoop point; reseed sampling."""
@@ -219,19 +278,14 @@ class BCRuntime:
         if self.bc_cfg.model.room_scale:  # by the room ahead, as the training scaled each demo
             s = room_scale(anchor.room_ahead_m(WALL_CLEARANCE_M), self.train_room_m)
             return np.array([s, s, 1.0, 1.0, 1.0])
-        s = 1.0
-        if anchor.radius_m > 0.0 and self.train_radius_m > 0.0:
-            s = min(1.0, anchor.radius_m / self.train_radius_m)
-        return np.array([s, s, 1.0, 1.0, 1.0])
+        return radius_scale(anchor, self.train_radius_m)
 
     def _scoop_anchor(
         self, env_rgb: NDArray[np.uint8], depth: NDArray[np.float32] | None, camera: tuple[Any, Any] | None
     ) -> ScoopAnchor:
         if self._anchor is None:
-            K, T = camera if camera is not None else (None, None)
-            found = scoop_anchor(env_rgb, depth, K, T, self.segmenter)  # AnchorError without depth
-            self.scoop_point_found = found is not None
-            self._anchor = found if found is not None else self.default_anchor
+            self._anchor, self.scoop_point_found = measure_anchor(env_rgb, depth, camera, self.segmenter,
+                                                                  self.default_anchor)
             self._xy = self._anchor.xy
         return self._anchor
 
@@ -287,38 +341,11 @@ class BCRuntime:
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         if self.anchored:
-            tip_target = target_from_action(a * scale, ref, ANCHORED)
-            # the dish's lowest point (its back, when tipped up) stays FLOOR_CLEARANCE_M over the floor
-            low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
-            tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
-            self._keep_inside_wall(tip_target, anchor)
+            tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
 
-
-    @staticmethod
-    def _keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> None:
-        """Keep the dish inside the estimated wall (in place): where the dish's back is no higher than
-        ``BACK_RIM_MARGIN_M`` over the rim, the whole dish moves toward the bowl's centre until its back
-        is ``BACK_WALL_CLEARANCE_M`` inside the wall (the expert's entry moves forward until the spoon
-        clears, the demos' backs stay 10 mm inside); then, below the rim, the tip keeps the dish's half
-        width and a margin from the wall."""
-        if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
-            return
-        rim_z = anchor.rim_z_m
-        pitch, yaw = float(tip_target[3]), float(tip_target[4])
-        if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
-            back = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * np.array([np.cos(yaw), np.sin(yaw)])
-            off = back - anchor.centre_m
-            d, room = float(np.linalg.norm(off)), anchor.radius_m - BACK_WALL_CLEARANCE_M
-            if d > room:
-                tip_target[:2] += off * (room / d - 1.0)
-        if tip_target[2] < rim_z:
-            off = tip_target[:2] - anchor.centre_m
-            d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
-            if d > room:
-                tip_target[:2] = anchor.centre_m + off * (room / d)
 
 
 def load_runtime(folder: str | Path = BUNDLED_POLICY, *, sample: bool = False, seed: int = 0) -> BCRuntime:

@@ -1,10 +1,13 @@
 # imrl-sweep configs/sweep/fig4.yaml: the paper's Fig. 4 in simulation, every row on the same demos,
 # the same BC (configs/policy/imrl.yaml's bc section), the same seeds and the same eval matrix.
 #   imrl-food-images && imrl-record && imrl-sweep configs/sweep/fig4.yaml
-# On the 2-core CPU machine each run trains in about 11 min (imagenet_frozen and no_geometric, which
-# train less, in 2-4 min) and each policy's eval takes about 30 min: about 4 h in all.
-# Not here, because they do not exist in this project: a SCONE-like RGB-only policy and Vis
-# (Sundaresan et al., visual information only).
+# On the 2-core CPU machine each run trains in about 11 min (imagenet_frozen, scone_like and
+# no_geometric, which train less, in 2-5 min; vis in seconds) and each policy's eval takes about
+# 30 min: about 5 h in all.
+# The baselines' rows: imagenet_frozen (the paper's pretrained feature extractor), scone_like (RGB
+# frames and joints only: no representation learning, no scoop point, no geometry, joint targets)
+# and vis (Sundaresan et al.'s Vis: visual information only, the demos' median scoop replayed open
+# loop on the measured scoop point; policies/primitive.py; fitted in seconds).
 out: runs/fig4
 seeds: [0]
 variants:
@@ -13,6 +16,16 @@ variants:
     set:
       representation.optim.epochs: 0
       representation.encoder.fine_tune: false
+  - name: scone_like                # a SCONE-like policy, RGB only: the frozen ImageNet trunk's features of the eye-in-hand
+    set:                            # and environment frames and the joint positions -> joint targets (the same BC)
+      representation.optim.epochs: 0
+      representation.encoder.fine_tune: false
+      bc.model.action: absolute
+      bc.model.absolute_inputs: true
+      bc.model.anchor_heading: false
+      bc.model.scoop_point_input: false
+  - name: vis                       # Vis (Sundaresan et al., visual information only): open loop, no learning
+    stage: vis
   - name: no_visual_physical        # ablation: without the visual and physical representations
     set:
       representation.losses.ce.enabled: false
@@ -23,6 +36,8 @@ variants:
   - name: no_geometric              # ablation: without the geometric one (joint targets, image-space scoop point)
     set:
       bc.model.action: absolute
+      bc.model.absolute_inputs: true  # the joint positions and the image-space scoop point (no anchor)
+      bc.model.anchor_heading: false
   # A ResNet-50 (or any torchvision ResNet state_dict: MoCo-v3's, say) from a file of yours, frozen;
   # without the file imrl-train stops with a clear error (nothing is downloaded):
   # - name: resnet50_frozen

@@ -1,8 +1,8 @@
-# imrl-sweep configs/sweep/tiny.yaml: the smallest sweep (2 variants x 1 seed, seconds of training
+# imrl-sweep configs/sweep/tiny.yaml: the smallest sweep (3 variants x 1 seed, seconds of training
 # each), used by tests/sim/test_sweep.py. A real comparison lists its variants over the full
 # configs/policy/imrl.yaml and several seeds, e.g. seeds: [0, 1, 2].
 # Every (variant, seed) trains into OUT/VARIANT/seed-SEED with imrl-train; a run whose
-# bc/policy/checkpoint.json exists is finished and kept.
+# bc/policy/checkpoint.json (a vis run's policy/checkpoint.json) exists is finished and kept.
 out: runs/sweep-tiny
 seeds: [0]
 set:                              # every run: tiny data and tiny optimisation
@@ -26,6 +26,8 @@ variants:
   - name: no_temporal             # the ablation: no temporal loss
     set:
       representation.losses.temporal.enabled: false
+  - name: vis                     # the Vis baseline: imrl-train --stage vis (its primitive, no training)
+    stage: vis
 eval:                             # imrl-eval of every run's policy, beside the expert
   policies: [expert]
   smoke: true

@@ -1,6 +1,6 @@
 """``imrl-train``: train the IMRL policy, or one of its stages, from a YAML config.
 
-imrl-train [CONFIG] [--stage all|representation|bc] [--out DIR] [--resume] [--smoke]
+imrl-train [CONFIG] [--stage all|representation|bc|vis] [--out DIR] [--resume] [--smoke]
            [--set KEY=VALUE ...] [--export DIR [--overwrite]]
 
 ``--stage all`` (the default, config configs/policy/imrl.yaml) trains the representation into
@@ -8,7 +8,9 @@ OUT/representation, then behaviour cloning on it into OUT/bc; the deployable pol
 OUT/bc/policy, and ``--export DIR`` copies it there (how the bundled policy is made).
 ``--stage representation`` takes a flat representation config (configs/policy/representation.yaml,
 or the ``representation`` section of a combined one) and writes into OUT; ``--stage bc`` needs
-``bc.representation_checkpoint``.
+``bc.representation_checkpoint``. ``--stage vis`` fits the Vis baseline (``policies.primitive``) on
+the BC stage's demos (``bc.data``) in its anchor frame (``bc.model.anchor_z``, ``anchor_heading``):
+OUT/policy, a checkpoint.json that ``--policy`` takes as it takes a BC policy.
 
 ``--set`` overrides one field by its dotted path, the value read as YAML
 (``--set representation.optim.epochs=3 --set bc.optim.q_noise_rad=0.05``; for a flat
@@ -65,7 +67,8 @@ COMBINED_KEYS = ("representation", "bc")
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="imrl-train", description="Train the IMRL policy (representation, then BC).")
-    p.add_argument("--stage", choices=["all", "representation", "bc"], default="all", help="which stage(s) to train")
+    p.add_argument("--stage", choices=["all", "representation", "bc", "vis"], default="all",
+                   help="which stage(s) to train; vis: the Vis baseline's primitive from bc.data's demos")
     p.add_argument(
         "config",
         nargs="?",
@@ -196,12 +199,28 @@ def _train_bc(cfg: Any, rep_ckpt: Path, out: Path, resume: bool) -> Path:
     return policy
 
 
+def _fit_vis(cfg: Any, out: Path) -> Path:
+    """The Vis baseline (``policies.primitive``) from the BC stage's demos and anchor frame: OUT/policy."""
+    from policies.bc_train import demo_names
+    from policies.demos import DemoFile
+    from policies.primitive import fit_primitive
+
+    with DemoFile(cfg.data.demos) as f:
+        names = demo_names(f, cfg.data.train_filter, cfg.data.success_only)
+    prim = fit_primitive(cfg.data.demos, names, anchor_z=cfg.model.anchor_z, heading=cfg.model.anchor_heading)
+    policy = out / "policy"
+    prim.save(policy, meta={"demos_file": str(cfg.data.demos), "created": datetime.datetime.now().isoformat()})
+    print(f"Vis primitive: {prim.offsets.shape[0]} steps, the median of {len(prim.demos)} of {len(names)} demos; "
+          f"wrote {policy}/checkpoint.json")
+    return policy
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = args.out or Path("runs") / datetime.datetime.now().strftime(f"{args.stage}-%Y%m%d-%H%M%S")
     try:
-        if args.export is not None and args.stage == "representation":
-            raise ConfigError("--export copies a trained policy: it needs --stage all or bc")
+        if args.export is not None and args.stage in ("representation", "vis"):
+            raise ConfigError("--export copies a trained BC policy: it needs --stage all or bc")
         if args.overwrite and args.export is None:
             raise ConfigError("--overwrite only applies to --export DIR")
         path, cfg = load_config(args, out)
@@ -217,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     from policies.data import DataError
     from policies.demos import DemoFormatError
     from policies.encoders import EncoderWeightsError
+    from policies.primitive import PrimitiveError
 
     print(f"imrl-train: stage {args.stage}, config {path}{' (smoke)' if args.smoke else ''} -> {out}")
     t0 = time.perf_counter()
@@ -225,21 +245,25 @@ def main(argv: list[str] | None = None) -> int:
             _train_representation(cfg, out, args.resume)
             return 0
         times: dict[str, float] = {}
-        if args.stage == "all":
-            _train_representation(cfg.representation, out / "representation", args.resume)
-            times["representation_s"] = time.perf_counter() - t0
-            rep_ckpt = out / "representation" / "checkpoints" / "last"
-            bc_out = out / "bc"
+        if args.stage == "vis":
+            policy = _fit_vis(cfg.bc, out)
+            times["vis_s"] = time.perf_counter() - t0
         else:
-            rep_ckpt, bc_out = Path(cfg.bc.representation_checkpoint), out
-        t1 = time.perf_counter()
-        policy = _train_bc(cfg.bc, rep_ckpt, bc_out, args.resume)
-        times["bc_s"] = time.perf_counter() - t1
+            if args.stage == "all":
+                _train_representation(cfg.representation, out / "representation", args.resume)
+                times["representation_s"] = time.perf_counter() - t0
+                rep_ckpt, bc_out = out / "representation" / "checkpoints" / "last", out / "bc"
+            else:
+                rep_ckpt, bc_out = Path(cfg.bc.representation_checkpoint), out
+            t1 = time.perf_counter()
+            policy = _train_bc(cfg.bc, rep_ckpt, bc_out, args.resume)
+            times["bc_s"] = time.perf_counter() - t1
         times["total_s"] = time.perf_counter() - t0
         if args.export is not None:
             export_policy(policy, args.export, args.overwrite)
             print(f"exported the policy to {args.export}")
-    except (DataError, CheckpointError, EncoderWeightsError, DemoFormatError, FileNotFoundError, ConfigError) as err:
+    except (DataError, CheckpointError, EncoderWeightsError, DemoFormatError, PrimitiveError, FileNotFoundError,
+            ConfigError) as err:
         print(f"imrl-train: error: {err}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)

@@ -105,6 +105,57 @@ def test_smoke_policy_scoops_end_to_end_through_the_executor(
     assert np.abs(q - q[0]).max() > 0.05  # the arm moved: the policy's targets reached the robot
 
 
+def test_the_vis_baseline_replays_the_demos_scoop_at_the_anchor_it_measures(
+    smoke_policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """imrl-train --stage vis fits the primitive on the demos; one demo's primitive is that demo's
+    own tip targets in its anchor's frame. Closed loop, the simulated spoon dives to the
+    primitive's depth under the food's surface at the anchor the run measured, and the scoop ends
+    after the primitive's steps."""
+    from policies.demos import DemoFile
+    from policies.primitive import Primitive, anchor_ref, fit_primitive
+    from policies.scene_anchor import scoop_anchor
+    from policies.segmentation import ClassicalSegmenter
+
+    demos = smoke_policy / "smoke_data" / "demos.hdf5"
+    out = tmp_path / "vis"
+    assert train_main(["--stage", "vis", "--out", str(out), "--set", f"bc.data.demos={demos}",
+                       "--set", "bc.data.success_only=false"]) == 0
+    prim = Primitive.load(out / "policy")
+    with DemoFile(demos) as f:
+        names = f.demos("train")
+        d = f.demo(names[0], obs_keys=["env_rgb", "env_depth"])
+        K = np.asarray(d.attrs["env_camera_intrinsics"], dtype=np.float64).reshape(3, 3)
+        T = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
+        anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T,
+                              ClassicalSegmenter())
+        targets = np.asarray(d.tip_targets, dtype=np.float64)
+    assert anchor is not None and set(prim.demos) <= set(names) and prim.offsets.shape[0] > 10
+    one = fit_primitive(demos, names[:1])
+    ref, _ = anchor_ref(anchor, "surface", True)
+    assert one.offsets.shape == targets.shape
+    np.testing.assert_allclose(one.offsets[:, 2], targets[:, 2] - ref[2], atol=1e-9)  # heights over the surface
+    np.testing.assert_allclose(np.hypot(one.offsets[:, 0], one.offsets[:, 1]),
+                               np.linalg.norm(targets[:, :2] - ref[:2], axis=1), atol=1e-9)
+
+    run = tmp_path / "run"
+    assert run_main(["--policy", str(out / "policy"), "--scoops", "1", "--seed", "2", "--no-images",
+                     "--out", str(run)]) == 0
+    assert "Vis baseline" in capsys.readouterr().out
+    summary = json.loads((run / "summary.json").read_text())
+    (scoop,) = summary["scoops"]
+    assert scoop["completed"] and summary["fault"] is None, scoop
+    plan = next(json.loads(ln) for ln in (run / "events.jsonl").read_text().splitlines()
+                if json.loads(ln).get("kind") == "scoop")["plan"]
+    assert plan["progress"] == 1.0  # the primitive ran to its last step
+    from imrl_ctrl.sim.planning import tip_params
+
+    lowest = min(tip_params(q)[2] for q in np.load(run / "telemetry.npz")["q_measured"])
+    planned = plan["anchor_m"][2] + float(prim.offsets[:, 2].min())
+    assert lowest < plan["anchor_m"][2] - 0.003  # into the food, not over it
+    assert lowest == pytest.approx(planned, abs=0.008)
+
+
 # --- garbage policies -------------------------------------------------------------------------------
 
 REP = RepresentationTrainConfig.model_validate({"encoder": {"kind": "small_cnn", "input_size_px": 32}})

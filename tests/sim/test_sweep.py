@@ -1,4 +1,4 @@
-"""imrl-sweep configs/sweep/tiny.yaml on tiny rendered data: 2 variants trained into their own
+"""imrl-sweep configs/sweep/tiny.yaml on tiny rendered data: 3 variants (one the Vis baseline) trained into their own
 folders and evaluated beside the expert; a rerun redoes nothing; a run whose config is bad is
 reported once with exit code 2."""
 
@@ -42,16 +42,19 @@ def test_a_sweep_trains_every_run_once_then_evaluates_them(
     assert sweep_main([str(TINY), "--workers", "2"]) == 0
     out = Path("runs/sweep-tiny")
     runs = json.loads((out / "sweep.json").read_text())["runs"]
-    assert [(r["variant"], r["seed"], r["finished"]) for r in runs] == [("full", 0, True), ("no_temporal", 0, True)]
-    for r in runs:
+    assert [(r["variant"], r["seed"], r["finished"]) for r in runs] == [
+        ("full", 0, True), ("no_temporal", 0, True), ("vis", 0, True)]
+    for r in runs[:2]:
         assert Path(r["policy"], "model.safetensors").is_file() and Path(r["folder"], "train.log").is_file()
+    vis = json.loads(Path(runs[2]["policy"], "checkpoint.json").read_text())["config"]  # a primitive: no tensors
+    assert vis["kind"] == "vis-primitive" and runs[2]["policy"].endswith("vis/seed-0/policy")
     recs = [json.loads(line) for line in (out / "eval" / EPISODES_FILE).read_text().splitlines()]
     assert sorted(r["policy"] for r in recs) == sorted([r["policy"] for r in runs] + ["expert"])
     stamp = [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs]
     capsys.readouterr()
     assert sweep_main([str(TINY)]) == 0  # nothing is redone
     io = capsys.readouterr().out
-    assert "2 finished (kept), 0 to train" in io and "reusing 3 finished episodes" in io
+    assert "3 finished (kept), 0 to train" in io and "reusing 4 finished episodes" in io
     assert [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs] == stamp
 
 

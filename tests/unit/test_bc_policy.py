@@ -524,6 +524,26 @@ def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_
     assert not torch.allclose(a, moved)
 
 
+def test_the_scone_like_network_sees_the_frames_and_the_joints_but_no_scoop_point() -> None:
+    """scoop_point_input: false (the SCONE-like baseline): the image-space scoop point is not fed,
+    the joint positions still are; it needs the absolute inputs it leaves the scoop point out of."""
+    with pytest.raises(ValueError, match="scoop_point_input: false needs absolute_inputs: true"):
+        BCTrainConfig.model_validate({"model": {"action": "anchored", "absolute_inputs": False,
+                                                "scoop_point_input": False}})
+    bc = BCTrainConfig.model_validate({"model": {"action": "absolute", "scoop_point_input": False}})
+    m, with_xy = _model(bc), _model(BCTrainConfig.model_validate({"model": {"action": "absolute"}}))
+    first = next(iter(m.bc.mlp.parameters()))
+    assert first.shape[1] == next(iter(with_xy.bc.mlp.parameters())).shape[1] - 2
+    b, k, f = 3, bc.model.frames, m.encoder.out_dim
+    wrist, env, q, t = torch.randn(b, k, f), torch.randn(b, f), torch.randn(b, k, 6), torch.rand(b)
+    a = m.bc(wrist, env, torch.rand(b, 2), q, t).mixture.means
+    assert torch.equal(a, m.bc(wrist, env, torch.rand(b, 2), q, t).mixture.means)
+    assert not torch.allclose(a, m.bc(wrist, env, torch.rand(b, 2), q + 0.5, t).mixture.means)
+    xy = torch.rand(b, 2)
+    assert not torch.allclose(with_xy.bc(wrist, env, xy, q, t).mixture.means,
+                              with_xy.bc(wrist, env, xy + 0.5, q, t).mixture.means)
+
+
 def test_a_tip_pose_beyond_reach_moves_the_tip_part_of_the_way_toward_it() -> None:
     """Where the anchored target has no IK solution on the branch, the adapter tries a half, a
     quarter, an eighth of the way there (the arm still moves toward it); only then it holds."""
@@ -551,6 +571,7 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
         BACK_WALL_CLEARANCE_M,
         DISH_LENGTH_M,
         WALL_CLEARANCE_M,
+        keep_inside_wall,
     )
     from policies.scene_anchor import ScoopAnchor
 
@@ -564,22 +585,22 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
 
     inside = np.array([c[0] + 0.01, c[1], 0.05, 0.3, 0.0])  # heading +x: the back 32 mm behind the centre
     t = inside.copy()
-    BCRuntime._keep_inside_wall(t, anchor)
+    keep_inside_wall(t, anchor)
     np.testing.assert_array_equal(t, inside)
     near_wall = np.array([c[0] - 0.01, c[1], 0.05, 0.3, 0.0])  # the back 52.5 mm out, the wall at 58
     t = near_wall.copy()
-    BCRuntime._keep_inside_wall(t, anchor)
+    keep_inside_wall(t, anchor)
     assert np.linalg.norm(back(t) - c) == pytest.approx(0.058 - BACK_WALL_CLEARANCE_M, abs=1e-9)
     np.testing.assert_array_equal(t[2:], near_wall[2:])  # the height and orientation are kept
     assert t[0] > near_wall[0]  # moved toward the centre
     high = near_wall.copy()
     high[2] = rim_z + BACK_RIM_MARGIN_M + 0.001  # the back over the rim's margin: free to pass over it
     t = high.copy()
-    BCRuntime._keep_inside_wall(t, anchor)
+    keep_inside_wall(t, anchor)
     np.testing.assert_array_equal(t, high)
     tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])  # tipped up, the tip 50 mm out below the rim
     t = tip_out.copy()
-    BCRuntime._keep_inside_wall(t, anchor)
+    keep_inside_wall(t, anchor)
     assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)
 
 

@@ -158,11 +158,14 @@ def action_size(kind: str) -> int:
     return TIP_DIM if kind == ANCHORED else 6
 
 
-def extra_size(kind: str, frames: int, lowest: bool = False) -> int:
+def extra_size(kind: str, frames: int, lowest: bool = False, reference: bool = False) -> int:
     """Inputs beyond z, the scoop point, joints and time: for ``anchored`` the last k tip poses
-    relative to the anchor, the anchor's level (``bc.model.anchor_z``) and, with ``lowest``, the
-    lowest tip height so far this scoop relative to the anchor."""
-    return frames * TIP_DIM + 1 + (1 if lowest else 0) if kind == ANCHORED else 0
+    relative to the anchor, the anchor's level (``bc.model.anchor_z``), with ``lowest`` the
+    lowest tip height so far this scoop relative to the anchor, and with ``reference`` the reference
+    scoop's pose at this step (``bc.model.reference_scoop``)."""
+    if kind != ANCHORED:
+        return 0
+    return frames * TIP_DIM + 1 + (1 if lowest else 0) + (TIP_DIM if reference else 0)
 
 
 def frame_z_dim(z_vp_dim: int, z_u_dim: int) -> int:
@@ -310,7 +313,7 @@ def policy_model_from(rep: RepresentationModel, model_cfg: BCModelConfig, input_
         model_cfg.time_input,
         action_dim=action_size(model_cfg.action),
         z_dropout=model_cfg.z_dropout,
-        extra_dim=extra_size(model_cfg.action, model_cfg.frames, model_cfg.lowest_input),
+        extra_dim=extra_size(model_cfg.action, model_cfg.frames, model_cfg.lowest_input, model_cfg.reference_scoop),
         absolute_inputs=model_cfg.absolute_inputs,
         scoop_point_input=model_cfg.scoop_point_input,
     )

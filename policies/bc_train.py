@@ -49,6 +49,7 @@ from policies.checkpoint import CheckpointError, save_checkpoint
 from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import Augment, DataError
 from policies.demos import DemoFile, DemoFormatError
+from policies.primitive import median_scoop
 from policies.representation import RepresentationModel
 from policies.runtime import POLICY_KIND, WALL_CLEARANCE_M, encode, room_scale, scoop_xy
 from policies.scene_anchor import scoop_anchor
@@ -94,6 +95,16 @@ class BCData:
     room: list[float] | None = None
     #: (N,) each step's horizontal scale (``bc.model.room_scale``): offsets are divided by it; None: 1
     hscale: torch.Tensor | None = None
+    #: (L, 5) the reference scoop (``bc.model.reference_scoop``): the training demos' median scoop in
+    #: the anchor's frame, one pose per step; None without the option
+    reference: torch.Tensor | None = None
+
+    def reference_at(self, idx: torch.Tensor) -> torch.Tensor:
+        """The reference scoop's pose (B, 5) at each step's index in its demo (its last pose after)."""
+        if self.reference is None:
+            raise ValueError("bc.model.reference_scoop needs the reference scoop (BCData.reference)")
+        step = torch.cat([torch.arange(n) for n in self.lengths])[idx]
+        return self.reference[step.clamp(max=self.reference.shape[0] - 1)]
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -218,7 +229,8 @@ class SceneDefaults:
 def _targets(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     """The demonstrated next targets of steps ``idx`` as the mixture models them (unnormalised)."""
     if cfg.model.action == ANCHORED:
-        return _unscaled(action_from_target(data.tip_targets[idx], ref, ANCHORED), data, idx)
+        rel = _unscaled(action_from_target(data.tip_targets[idx], ref, ANCHORED), data, idx)
+        return rel - data.reference_at(idx) if cfg.model.reference_scoop else rel
     return action_from_target(data.actions[idx], ref, cfg.model.action)
 
 
@@ -247,7 +259,17 @@ def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch
         if tip_noise is not None:  # the newest tip's height noise: the lowest is never above it
             low = torch.minimum(low + tip_noise[:, -1, 2], rel[:, -1, 2])
         parts.append(low[:, None])
+    if cfg.model.reference_scoop:
+        parts.append(data.reference_at(idx))
     return torch.cat(parts, dim=-1)
+
+
+def reference_scoop(data: BCData) -> torch.Tensor:
+    """The reference scoop (L, 5) of ``data``'s demos: each demo's tip targets relative to its anchor
+    (divided by its horizontal scale, as the mixture sees them), their median scoop."""
+    rel = _unscaled(action_from_target(data.tip_targets, data.anchor, ANCHORED), data, torch.arange(len(data)))
+    rows = [r.double().numpy() for r in torch.split(rel, data.lengths)]
+    return torch.as_tensor(median_scoop(rows), dtype=torch.float32)
 
 
 def _demo_scales(data: BCData, train_room: float) -> torch.Tensor:
@@ -384,12 +406,14 @@ def save_policy(
     default_level_m: float = 0.0,
     train_radius_m: float = 0.0,
     train_room_m: float = 0.0,
+    reference_scoop_m: list[list[float]] | None = None,
 ) -> dict[str, Any]:
     """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
     ``default_xy``, ``default_anchor_m`` (3,, the anchor's reference) and ``default_level_m``: what the
     runtime uses where its segmenter finds no food (the training demos' means); ``train_radius_m``: the demos' bowl
     radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl);
-    ``train_room_m``: the demos' median room ahead of the anchor (``bc.model.room_scale``)."""
+    ``train_room_m``: the demos' median room ahead of the anchor (``bc.model.room_scale``);
+    ``reference_scoop_m``: the reference scoop (L, 5) (``bc.model.reference_scoop``)."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -403,6 +427,8 @@ def save_policy(
         "train_room_m": float(train_room_m),
         "demos": demos,
     }
+    if reference_scoop_m is not None:
+        config_doc["reference_scoop_m"] = [[float(v) for v in row] for row in reference_scoop_m]
     model.eval()
     save_checkpoint(folder, model, config_doc, meta, dtype=torch.float16 if cfg.storage == "fp16" else None)
     return config_doc
@@ -462,6 +488,10 @@ def train_bc(
         for part in (train, valid):
             if part is not None:
                 part.hscale = _demo_scales(part, train_room)
+    if cfg.model.reference_scoop:
+        train.reference = reference_scoop(train)
+        if valid is not None:
+            valid.reference = train.reference
     log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
         f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos"
         + (f"; {copies} augmented copies of every training frame" if copies else ""))
@@ -511,7 +541,8 @@ def train_bc(
     meta = {"history": history, "final": final, "bc_seconds": seconds, "representation": representation_source}
     config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, defaults.xy.tolist(), demos, meta,
                              default_anchor_m=defaults.anchor.tolist(), default_level_m=defaults.level,
-                             train_radius_m=defaults.radius, train_room_m=train_room)
+                             train_radius_m=defaults.radius, train_room_m=train_room,
+                             reference_scoop_m=None if train.reference is None else train.reference.tolist())
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

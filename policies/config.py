@@ -156,6 +156,13 @@ class BCModelConfig(_Strict):
         description="an anchored policy also sees the lowest the tip has been this scoop (its height relative to the "
         "anchor): the pose before the dive and the pose held after the lift look alike, and only this says which",
     )
+    reference_scoop: bool = Field(
+        default=False,
+        description="an anchored policy's mixture is over the offset of the next tip pose from a reference scoop "
+        "at the same step: the training demos' median scoop in the anchor's frame (``policies.primitive``, what the "
+        "Vis baseline replays), which it also sees as an input; the network learns the corrections. false: over the "
+        "tip pose relative to the anchor itself",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -176,6 +183,7 @@ class BCModelConfig(_Strict):
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
                                    ("room_scale", "true", self.room_scale),
                                    ("lowest_input", "true", self.lowest_input),
+                                   ("reference_scoop", "true", self.reference_scoop),
                                    ("anchor_z", self.anchor_z, self.anchor_z != "surface")):
                 if on:
                     raise ValueError(f"{key}: {shown} needs action: anchored (a {self.action!r} policy has no anchor)")

@@ -53,6 +53,15 @@ def resample(offsets: NDArray[np.float64], length: int) -> NDArray[np.float64]:
     return np.stack([np.interp(dst, src, offsets[:, j]) for j in range(offsets.shape[1])], axis=1)
 
 
+def median_scoop(rows: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Demos' scoops (each (n_i, 5) tip poses in its anchor's frame) resampled to the median
+    length and their per-step median, (L, 5): the reference scoop."""
+    if not rows:
+        raise PrimitiveError("a median scoop needs at least one demo")
+    length = int(np.median([r.shape[0] for r in rows]))
+    return np.asarray(np.median(np.stack([resample(r, length) for r in rows]), axis=0), dtype=np.float64)
+
+
 def anchor_ref(anchor: ScoopAnchor, anchor_z: str, heading: bool) -> tuple[NDArray[np.float64], float]:
     """The anchor's reference pose (x, y, z, 0, heading or 0) and its level (``ScoopAnchor.reference``)."""
     point, level = anchor.reference(anchor_z)
@@ -155,8 +164,7 @@ def fit_primitive(
             used.append(name)
     if not rows:
         raise PrimitiveError(f"{path}: no demo among {len(names)} with food in its first frame to fit a primitive on")
-    length = int(np.median([r.shape[0] for r in rows]))
-    offsets = np.median(np.stack([resample(r, length) for r in rows]), axis=0)
+    offsets = median_scoop(rows)
     mean_ref = np.mean(refs, axis=0)
     mean_xy = np.mean(xys, axis=0)
     return Primitive(offsets, anchor_z, heading, float(np.mean(radii)) if radii else 0.0,

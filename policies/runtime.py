@@ -238,6 +238,12 @@ class BCRuntime:
         self.heading = self.bc_cfg.model.anchor_heading
         self.anchor_z = self.bc_cfg.model.anchor_z
         self.lowest_input = self.bc_cfg.model.lowest_input
+        self.reference: NDArray[np.float64] | None = None  # bc.model.reference_scoop: (L, 5)
+        if self.bc_cfg.model.reference_scoop:
+            if "reference_scoop_m" not in cfg:
+                raise CheckpointError("this policy was trained with bc.model.reference_scoop but its checkpoint "
+                                      "holds no reference_scoop_m: retrain it")
+            self.reference = np.asarray(cfg["reference_scoop_m"], dtype=np.float64).reshape(-1, TIP_DIM)
         self.default_anchor = default_anchor(cfg, self.anchor_z, self.default_xy)
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
@@ -321,6 +327,9 @@ class BCRuntime:
             if self.lowest_input:
                 self._low = min(self._low, float(tip_a[2]))
                 inputs.append(self._low - float(point[2]))
+            if self.reference is not None:  # the reference scoop's pose at this step (its last after)
+                ref_step = self.reference[min(self._step, len(self.reference) - 1)]
+                inputs.extend(ref_step)
             extra = torch.tensor([inputs], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)
         if self._t0 is None:
@@ -341,6 +350,8 @@ class BCRuntime:
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         if self.anchored:
+            if self.reference is not None:
+                a = a + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -453,6 +454,64 @@ def test_the_lowest_input_remembers_the_dive_in_training_and_at_run_time(tmp_pat
         for i, height in enumerate([0.15, 0.05, 0.09] if scoop == 0 else [0.12]):
             rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, height, 0.0, 0.0]))
     np.testing.assert_allclose(seen, [0.12, 0.02, 0.02, 0.09], atol=1e-6)  # a new scoop forgets the old dive
+
+
+def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corrections(tmp_path: Path) -> None:
+    """reference_scoop: the reference is the demos' median scoop in the anchor's frame (each demo
+    resampled to the median length); the mixture's target is the demonstrated pose less the
+    reference at the step's index in its demo (its last pose after it), which the network also
+    sees; at run time the tip target is the anchor plus the network's correction plus the
+    reference at the runtime's step, and a checkpoint without the reference is a clear error."""
+    from policies.bc_train import BCData, _extra, _targets, reference_scoop
+    from policies.checkpoint import CheckpointError
+
+    lengths = [3, 3, 5]  # three demos, anchors at the origin with no heading: offsets = tip targets
+    n = sum(lengths)
+    tt = torch.zeros(n, 5)
+    tt[:, 2] = torch.tensor([0.10, 0.00, 0.08, 0.12, 0.02, 0.10, 0.20, 0.05, 0.10, 0.15, 0.20])
+    z = torch.zeros(n)
+    hist = torch.stack([torch.arange(n), torch.arange(n)], dim=1)
+    data = BCData(wrist_f=torch.zeros(n, 3), env_f=torch.zeros(n, 3), q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
+                  tip=tt.clone(), tip_targets=tt, anchor=torch.zeros(n, 5), level=z, t_rel=z, xy=torch.zeros(n, 2),
+                  progress=z, hist=hist, demos=["a", "b", "c"], lengths=lengths, scoop_point_found=[True] * 3,
+                  radius=[0.06] * 3)
+    data.reference = reference_scoop(data)
+    # demo c resampled to 3 steps: 0.20, 0.10, 0.20; the per-step median of the three demos
+    torch.testing.assert_close(data.reference[:, 2], torch.tensor([0.12, 0.02, 0.10]))
+    on = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True}})
+    idx = torch.arange(n)
+    tgt = _targets(on, data, idx, data.anchor)
+    ref_z = torch.tensor([0.12, 0.02, 0.10, 0.12, 0.02, 0.10, 0.12, 0.02, 0.10, 0.10, 0.10])  # c's steps 3, 4: the last
+    torch.testing.assert_close(tgt[:, 2], tt[:, 2] - ref_z)
+    x = _extra(on, data, idx, None)
+    assert x is not None and x.shape == (n, 2 * 5 + 1 + 5)
+    torch.testing.assert_close(x[:, -5:], data.reference_at(idx))
+    with pytest.raises(ValueError, match="reference_scoop"):
+        BCModelConfig.model_validate({"action": "absolute", "reference_scoop": True})
+
+    m = _model(on)
+    assert m.bc.extra_dim == 2 * 5 + 1 + 5
+    with torch.no_grad():
+        m.bc.act_std.fill_(1e-6)
+        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.01, 0.0, 0.0]))
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+                reference_scoop_m=data.reference.tolist())
+    rt = load_runtime(folder)
+    from policies.scene_anchor import ScoopAnchor
+
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    rt.reset(seed=0)
+    rt._anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=-0.5)
+    heights = [rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, 0.1, 0.0, 0.0])).tip_target[2]
+               for i in range(5)]
+    np.testing.assert_allclose(heights, 0.03 + 0.01 + np.array([0.12, 0.02, 0.10, 0.10, 0.10]), atol=1e-4)
+    doc = json.loads((folder / "checkpoint.json").read_text())
+    del doc["config"]["reference_scoop_m"]
+    (folder / "checkpoint.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match="reference_scoop_m"):
+        load_runtime(folder)
 
 
 def test_the_room_scale_fits_the_demonstrated_drag_into_the_room_ahead_of_the_anchor(tmp_path: Path) -> None:

@@ -30,7 +30,6 @@ from numpy.typing import NDArray
 
 from policies.bc import ANCHORED, TIP_DIM, action_from_target, target_from_action
 from policies.checkpoint import CheckpointError
-from policies.demos import DemoFile
 from policies.runtime import RuntimeAction, bound_to_bowl, default_anchor, measure_anchor, radius_scale
 from policies.scene_anchor import ScoopAnchor, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
@@ -141,6 +140,8 @@ def fit_primitive(
     """The primitive of the demos ``names`` in the demo file at ``path``: each demo's tip targets
     relative to the anchor measured in its first environment frame, resampled to the median demo
     length, and their per-step median. A demo whose first frame shows no food is left out."""
+    from policies.demos import DemoFile  # here: h5py is for training, never for a runtime's process
+
     seg = segmenter or ClassicalSegmenter()
     rows: list[NDArray[np.float64]] = []
     refs, levels, radii, xys, used = [], [], [], [], []

@@ -327,7 +327,8 @@ class BCRuntime:
             if self.lowest_input:
                 self._low = min(self._low, float(tip_a[2]))
                 inputs.append(self._low - float(point[2]))
-            if self.reference is not None:  # the reference scoop's pose at this step (its last after)
+            ref_step = None  # bc.model.reference_scoop: the reference scoop's pose at this step (its last after)
+            if self.reference is not None:
                 ref_step = self.reference[min(self._step, len(self.reference) - 1)]
                 inputs.extend(ref_step)
             extra = torch.tensor([inputs], dtype=torch.float32)
@@ -350,7 +351,7 @@ class BCRuntime:
         self._step += 1
         done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
         if self.anchored:
-            if self.reference is not None:
+            if ref_step is not None:
                 a = a + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)

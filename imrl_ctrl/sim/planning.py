@@ -11,7 +11,16 @@ from numpy.typing import NDArray
 
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_DISH, T_TOOL0_TIP, IKError, fk_tool0, ik_closest
+from imrl_ctrl.sim.robot import (
+    DISH_TIP_FROM_BACK_M,
+    SPOON_DISH_HALF_WIDTH_M,
+    SPOON_DISH_MAX_M,
+    T_TOOL0_DISH,
+    T_TOOL0_TIP,
+    IKError,
+    fk_tool0,
+    ik_closest,
+)
 
 GRID_M = 0.002  # food mask cell size [m]
 
@@ -23,9 +32,9 @@ def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         pts.append([0.0, 0.0, z])
         rad.append(0.004)  # the handle is 5 mm thick in the plane the spoon tilts in
     R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
-    for x in (0.0, 0.0075):  # dish: floor and wall tops, corners and mid-points
-        for y in (-0.0165, 0.0, 0.0165):
-            for z in (0.0, 0.022, DISH_TIP_FROM_BACK_M):
+    for x in (0.0, float(SPOON_DISH_MAX_M[0])):  # dish: floor and wall tops, corners and mid-points
+        for y in (-SPOON_DISH_HALF_WIDTH_M, 0.0, SPOON_DISH_HALF_WIDTH_M):
+            for z in (0.0, 0.5 * DISH_TIP_FROM_BACK_M, DISH_TIP_FROM_BACK_M):
                 pts.append((t + R @ np.array([x, y, z])).tolist())
                 rad.append(0.001)
     for z in (-0.005, -0.03):  # wrist 3 housing behind the flange

@@ -8,6 +8,9 @@ import pytest
 from ur_analytic_ik import ur3e
 
 from imrl_ctrl.sim.robot import (
+    SPOON_DISH_HALF_WIDTH_M,
+    SPOON_DISH_MAX_M,
+    SPOON_DISH_MIN_M,
     SPOON_VOLUME_M3,
     T_TOOL0_TIP,
     IKError,
@@ -68,7 +71,33 @@ def test_required_sites_cameras_and_spoon_volume(model: mujoco.MjModel) -> None:
     for site in ("tool0", "spoon_tip"):
         assert model.site(site).id >= 0
     assert model.camera("wrist_cam").id >= 0
-    assert 8e-6 < SPOON_VOLUME_M3 < 10e-6  # about 9 ml
+    # a tablespoon's dish: the paper's 18 % of a 0.74 qt bowl in 10 scoops is 12.6 ml a scoop
+    assert 12.6e-6 < SPOON_VOLUME_M3 < 16e-6
+    # the dish's inside as the metrics read it (SPOON_DISH_MIN_M/MAX_M) is the MJCF's: floor top,
+    # wall tops, the side walls' inner faces, the back wall's front face (the dish frame's origin)
+    def box(name: str) -> tuple[np.ndarray, np.ndarray]:
+        g = model.geom(name)
+        return np.asarray(g.pos) - np.asarray(g.size), np.asarray(g.pos) + np.asarray(g.size)
+
+    floor_top = box("spoon_bottom")[1][0]
+    np.testing.assert_allclose(
+        [floor_top, box("spoon_left")[1][0], box("spoon_right")[1][0], box("spoon_back")[1][0]],
+        [SPOON_DISH_MIN_M[0], SPOON_DISH_MAX_M[0], SPOON_DISH_MAX_M[0], SPOON_DISH_MAX_M[0]],
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(
+        [box("spoon_right")[1][1], box("spoon_left")[0][1], box("spoon_back")[1][2], box("spoon_lip")[0][2]],
+        [SPOON_DISH_MIN_M[1], SPOON_DISH_MAX_M[1], SPOON_DISH_MIN_M[2], SPOON_DISH_MAX_M[2]],
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(np.prod(SPOON_DISH_MAX_M - SPOON_DISH_MIN_M), SPOON_VOLUME_M3, rtol=1e-9)
+    assert box("spoon_bottom")[1][1] == pytest.approx(SPOON_DISH_HALF_WIDTH_M, abs=1e-9)
+    assert box("spoon_left")[1][1] == pytest.approx(SPOON_DISH_HALF_WIDTH_M, abs=1e-9)
+    # policies/ cannot import imrl_ctrl: its copies of the dish's sizes must agree with the MJCF's
+    from imrl_ctrl.sim.expert import DISH_HALF_WIDTH_M as EXPERT_HALF_WIDTH_M
+    from policies.scene_anchor import DISH_HALF_WIDTH_M
+
+    assert DISH_HALF_WIDTH_M == pytest.approx(EXPERT_HALF_WIDTH_M) == pytest.approx(SPOON_DISH_HALF_WIDTH_M + 0.002)
     # link masses from UR's published UR3e figures
     masses = [
         model.body(n).mass[0]

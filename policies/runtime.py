@@ -48,10 +48,10 @@ from policies.segmentation import ClassicalSegmenter, Segmenter
 #: demonstrations' lowest planned tip is floor + 7-8 mm, and the arm settles a few mm under its
 #: target when the layer brakes it there (its 2.5 mm margin then stops every scoop) [m]
 FLOOR_CLEARANCE_M = 0.010
-#: below the rim the tip stays this far inside the estimated wall: the dish's half width (20.5 mm)
-#: and 3.5 mm [m]
-WALL_CLEARANCE_M = 0.024
-#: where the dish's back is no higher than this over the rim (its 10 mm wall and a margin), it stays
+#: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
+#: and a little [m]
+WALL_CLEARANCE_M = 0.02
+#: where the dish's back is no higher than this over the rim (its 7 mm wall and a margin), it stays
 #: this far inside the estimated wall: the demonstrations' backs do (at least 9.9 mm in the seen
 #: bowl, at any height up to 15 mm over the rim) [m]
 BACK_RIM_MARGIN_M = 0.015

@@ -163,6 +163,23 @@ class BCModelConfig(_Strict):
         "Vis baseline replays), which it also sees as an input; the network learns the corrections. false: over the "
         "tip pose relative to the anchor itself",
     )
+    residual_bound_m: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="with reference_scoop: at run time the offset from the reference scoop is clipped to this in "
+        "each of x, y and z [m] (a residual policy: 0 replays the reference, what the Vis baseline does); null: "
+        "no bound",
+    )
+    residual_bound_rad: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="with reference_scoop: the same for the pitch and yaw offsets [rad]; null: no bound",
+    )
+    reference_timing: bool = Field(
+        default=False,
+        description="with reference_scoop: the scoop is done when the reference ends (its steps), not when the "
+        "progress head says so",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -179,6 +196,12 @@ class BCModelConfig(_Strict):
         if not self.scoop_point_input and not self.absolute_inputs:
             raise ValueError("scoop_point_input: false needs absolute_inputs: true (without them no scoop point "
                              "is fed anyway)")
+        for key, on in (("residual_bound_m", self.residual_bound_m is not None),
+                        ("residual_bound_rad", self.residual_bound_rad is not None),
+                        ("reference_timing", self.reference_timing)):
+            if on and not self.reference_scoop:
+                raise ValueError(f"{key} needs reference_scoop: true (it bounds or times the offset from the "
+                                 "reference scoop)")
         if self.action != "anchored":  # the options of the anchor's frame: (key, its value as written, needs one)
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
                                    ("room_scale", "true", self.room_scale),

@@ -349,15 +349,31 @@ class BCRuntime:
             a = m.bc.action_norm.denormalize(a_n)[0].double().numpy()
             progress = float(torch.sigmoid(out.progress_logit[0]))
         self._step += 1
-        done = progress >= self.bc_cfg.model.done_progress or self._step >= self.max_steps
+        mc = self.bc_cfg.model
+        done = progress >= mc.done_progress or self._step >= self.max_steps
+        if self.reference is not None and mc.reference_timing:
+            done = self._step >= len(self.reference)
         if self.anchored:
             if ref_step is not None:
-                a = a + ref_step
+                a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
 
+
+
+def bound_residual(
+    offset: NDArray[np.float64], bound_m: float | None, bound_rad: float | None
+) -> NDArray[np.float64]:
+    """An offset (x, y, z [m], pitch, yaw [rad]) from the reference scoop clipped to +-bound_m in each
+    position and +-bound_rad in each angle (``bc.model.residual_bound_m/_rad``; None: unbounded)."""
+    out = np.array(offset, dtype=np.float64)
+    if bound_m is not None:
+        out[:3] = np.clip(out[:3], -bound_m, bound_m)
+    if bound_rad is not None:
+        out[3:] = np.clip(out[3:], -bound_rad, bound_rad)
+    return out
 
 
 def load_runtime(folder: str | Path = BUNDLED_POLICY, *, sample: bool = False, seed: int = 0) -> BCRuntime:

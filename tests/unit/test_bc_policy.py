@@ -514,6 +514,42 @@ def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corr
         load_runtime(folder)
 
 
+def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_with_it(tmp_path: Path) -> None:
+    """residual_bound_m/_rad clip the network's offset from the reference scoop per dimension (0:
+    the reference replayed); reference_timing ends the scoop with the reference's last step, whatever
+    the progress head says; both need reference_scoop."""
+    from policies.runtime import bound_residual
+    from policies.scene_anchor import ScoopAnchor
+
+    off = np.array([0.03, -0.002, -0.05, 0.4, -0.1])
+    np.testing.assert_allclose(bound_residual(off, 0.01, 0.2), [0.01, -0.002, -0.01, 0.2, -0.1])
+    np.testing.assert_array_equal(bound_residual(off, None, None), off)
+    np.testing.assert_array_equal(bound_residual(off, 0.0, 0.0), np.zeros(5))
+    for key, value in (("residual_bound_m", 0.01), ("residual_bound_rad", 0.1), ("reference_timing", True)):
+        with pytest.raises(ValueError, match=f"{key} needs reference_scoop"):
+            BCModelConfig.model_validate({"action": "anchored", key: value})
+
+    ref = [[0.0, 0.0, 0.10, 0.0, 0.0], [0.01, 0.0, 0.02, 0.0, 0.0], [0.02, 0.0, 0.10, 0.0, 0.0]]
+    cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True,
+                                                  "residual_bound_m": 0.005, "reference_timing": True}})
+    m = _model(cfg)
+    with torch.no_grad():
+        m.bc.act_std.fill_(1e-6)
+        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.03, 0.0, 0.0]))  # 30 mm up: bounded to 5 mm
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, cfg, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+                reference_scoop_m=ref)
+    rt = load_runtime(folder)
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    rt.reset(seed=0)
+    rt._anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=-0.5)
+    acts = [rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, 0.1, 0.0, 0.0])) for i in range(3)]
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], 0.03 + 0.005 + np.array([0.10, 0.02, 0.10]),
+                               atol=1e-4)
+    assert [a.done for a in acts] == [False, False, True]  # the progress head (untrained) is not asked
+
+
 def test_the_room_scale_fits_the_demonstrated_drag_into_the_room_ahead_of_the_anchor(tmp_path: Path) -> None:
     """room_scale: the room is the distance along the heading to the wall clearance circle; the scale
     is that room over the demos' median, never above 1 nor below ROOM_SCALE_MIN; in training each

@@ -16,7 +16,7 @@ seen:
 unseen:
   bowls: [red_circular, green_square, grey_circular, small_orange_circular]
   foods: [black_beans, soup, yogurt]
-  episodes: 2
+  episodes: 5                    # 60 scoops: 2 (24) could not tell an 18-point difference
 afs:
   bowl: white_circular
   food: cereal

@@ -350,9 +350,10 @@ class BCRuntime:
             progress = float(torch.sigmoid(out.progress_logit[0]))
         self._step += 1
         mc = self.bc_cfg.model
-        done = progress >= mc.done_progress or self._step >= self.max_steps
-        if self.reference is not None and mc.reference_timing:
+        if self.reference is not None and mc.reference_timing:  # the reference's steps, not the progress head
             done = self._step >= len(self.reference)
+        else:
+            done = progress >= mc.done_progress or self._step >= self.max_steps
         if self.anchored:
             if ref_step is not None:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step

@@ -28,7 +28,7 @@ DISH_BEND_RAD = np.deg2rad(50.0)
 SPOON_DISH_MIN_M = np.array([0.0, -0.015, 0.0])
 SPOON_DISH_MAX_M = np.array([0.0075, 0.015, 0.043])
 #: dish inner volume [m^3] (43 x 30 x 7.5 mm: about 9.7 ml)
-SPOON_VOLUME_M3 = 0.043 * 0.030 * 0.0075
+SPOON_VOLUME_M3 = float(np.prod(SPOON_DISH_MAX_M - SPOON_DISH_MIN_M))
 #: half the dish's outside width (its side walls are 1.5 mm thick) [m]
 SPOON_DISH_HALF_WIDTH_M = 0.0165
 

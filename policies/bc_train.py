@@ -27,7 +27,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +52,7 @@ from policies.demos import DemoFile, DemoFormatError
 from policies.primitive import median_scoop
 from policies.representation import RepresentationModel
 from policies.runtime import POLICY_KIND, WALL_CLEARANCE_M, encode, room_scale, scoop_xy
-from policies.scene_anchor import scoop_anchor
+from policies.scene_anchor import depth_group, food_depth_m, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 from policies.train import write_csv
 
@@ -95,16 +95,33 @@ class BCData:
     room: list[float] | None = None
     #: (N,) each step's horizontal scale (``bc.model.room_scale``): offsets are divided by it; None: 1
     hscale: torch.Tensor | None = None
-    #: (L, 5) the reference scoop (``bc.model.reference_scoop``): the training demos' median scoop in
-    #: the anchor's frame, one pose per step; None without the option
-    reference: torch.Tensor | None = None
+    #: per demo: the food's height over the estimated floor at its anchor [m] (NaN: none found)
+    depth: list[float] | None = None
+    #: the reference scoops (``bc.model.reference_scoop``), each (L_g, 5): the training demos' median
+    #: scoop in the anchor's frame, one pose per step, one per food-depth group (``reference_bins``);
+    #: None without the option
+    reference: list[torch.Tensor] | None = None
+    #: the food-depth groups' ascending edges [m] (``reference_bins`` - 1 of them)
+    reference_edges: list[float] = field(default_factory=list)
+
+    def reference_group(self) -> list[int]:
+        """Each demo's food-depth group (``depth_group`` of its depth)."""
+        depth = self.depth if self.depth is not None else [float("nan")] * len(self.lengths)
+        return [depth_group(d, self.reference_edges) for d in depth]
 
     def reference_at(self, idx: torch.Tensor) -> torch.Tensor:
-        """The reference scoop's pose (B, 5) at each step's index in its demo (its last pose after)."""
+        """The reference scoop's pose (B, 5) of each step's demo's group at the step's index in its
+        demo (its last pose after)."""
         if self.reference is None:
             raise ValueError("bc.model.reference_scoop needs the reference scoop (BCData.reference)")
         step = torch.cat([torch.arange(n) for n in self.lengths])[idx]
-        return self.reference[step.clamp(max=self.reference.shape[0] - 1)]
+        group = torch.cat([torch.full((n,), g) for n, g in zip(self.lengths, self.reference_group(), strict=True)])
+        group = group[idx]
+        out = torch.empty((len(idx), TIP_DIM), dtype=self.reference[0].dtype)
+        for g, ref in enumerate(self.reference):
+            m = group == g
+            out[m] = ref[step[m].clamp(max=ref.shape[0] - 1)]
+        return out
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -150,6 +167,7 @@ def load_bc_data(
     found: list[bool] = []
     radius: list[float] = []
     room: list[float] = []
+    depth: list[float] = []
     offset = 0
     if not names:
         raise DataError(f"{path}: no demos to train on (check data.train_filter / success_only)")
@@ -170,6 +188,7 @@ def load_bc_data(
             radius.append(anchor.radius_m if anchor is not None and anchor.radius_m > 0 else np.nan)
             ahead = anchor.room_ahead_m(WALL_CLEARANCE_M) if anchor is not None else None
             room.append(ahead if ahead is not None else np.nan)
+            depth.append(food_depth_m(anchor) if anchor is not None else np.nan)
             parts["anchor"].append(torch.tensor([a5] * n, dtype=torch.float32))
             parts["level"].append(torch.full((n,), level))
             parts["tip"].append(torch.as_tensor(d.obs["tip_pose"], dtype=torch.float32))
@@ -190,7 +209,7 @@ def load_bc_data(
             hist.append(offset + np.clip(i, 0, None))
             lengths.append(n)
             offset += n
-    cat = {key: torch.cat(v) for key, v in parts.items()}
+    cat: dict[str, Any] = {key: torch.cat(v) for key, v in parts.items()}
     if torch.isnan(cat["xy"]).all():
         raise DataError(f"{path}: the segmenter found no food in any demo's first environment frame")
     stacked: dict[str, torch.Tensor] = {}
@@ -199,7 +218,7 @@ def load_bc_data(
             stacked[side] = torch.stack([cat[f"{side}_f"]] + [torch.cat(v) for v in views[side]])
             cat[f"{side}_f"] = stacked[side][0]
     return BCData(**cat, hist=torch.as_tensor(np.concatenate(hist)), demos=list(names), lengths=lengths,
-                  scoop_point_found=found, radius=radius, room=room,
+                  scoop_point_found=found, radius=radius, room=room, depth=depth,
                   wrist_views=stacked.get("wrist"), env_views=stacked.get("env"))
 
 
@@ -264,12 +283,40 @@ def _extra(cfg: BCTrainConfig, data: BCData, idx: torch.Tensor, tip_noise: torch
     return torch.cat(parts, dim=-1)
 
 
-def reference_scoop(data: BCData) -> torch.Tensor:
-    """The reference scoop (L, 5) of ``data``'s demos: each demo's tip targets relative to its anchor
-    (divided by its horizontal scale, as the mixture sees them), their median scoop."""
+def _demo_scoops(data: BCData) -> list[NDArray[np.float64]]:
+    """Each demo's tip targets relative to its anchor (divided by its horizontal scale, as the
+    mixture sees them), (n_i, 5) each."""
     rel = _unscaled(action_from_target(data.tip_targets, data.anchor, ANCHORED), data, torch.arange(len(data)))
-    rows = [r.double().numpy() for r in torch.split(rel, data.lengths)]
-    return torch.as_tensor(median_scoop(rows), dtype=torch.float32)
+    return [r.double().numpy() for r in torch.split(rel, data.lengths)]
+
+
+def reference_scoop(data: BCData) -> torch.Tensor:
+    """The reference scoop (L, 5) of ``data``'s demos: their median scoop in the anchor's frame."""
+    return torch.as_tensor(median_scoop(_demo_scoops(data)), dtype=torch.float32)
+
+
+def reference_scoops(data: BCData, groups: int) -> tuple[list[torch.Tensor], list[float]]:
+    """``bc.model.reference_bins``: ``data``'s demos split into ``groups`` of equal count by their
+    food depth (``BCData.depth``), each group's median scoop, and the groups' edges [m]. A demo
+    without a depth counts in the middle group (as a scoop whose camera found no food)."""
+    rows = _demo_scoops(data)
+    if groups == 1:
+        return [torch.as_tensor(median_scoop(rows), dtype=torch.float32)], []
+    depth = np.asarray(data.depth if data.depth is not None else [np.nan] * len(rows), dtype=np.float64)
+    known = depth[np.isfinite(depth)]
+    if known.size < groups:
+        raise DataError(f"bc.model.reference_bins: {groups} food-depth groups need at least {groups} training demos "
+                        f"whose anchor was measured, found {known.size}: lower reference_bins")
+    edges = [float(v) for v in np.quantile(known, np.arange(1, groups) / groups)]
+    member = [depth_group(d, edges) for d in depth]
+    refs = []
+    for g in range(groups):
+        mine = [r for r, m in zip(rows, member, strict=True) if m == g]
+        if not mine:
+            raise DataError(f"bc.model.reference_bins: food-depth group {g + 1} of {groups} holds no training demo "
+                            f"(edges {[round(e, 4) for e in edges]} m; many demos share a depth): lower reference_bins")
+        refs.append(torch.as_tensor(median_scoop(mine), dtype=torch.float32))
+    return refs, edges
 
 
 def _demo_scales(data: BCData, train_room: float) -> torch.Tensor:
@@ -406,14 +453,16 @@ def save_policy(
     default_level_m: float = 0.0,
     train_radius_m: float = 0.0,
     train_room_m: float = 0.0,
-    reference_scoop_m: list[list[float]] | None = None,
+    reference_scoop_m: list[list[list[float]]] | None = None,
+    reference_edges_m: list[float] | None = None,
 ) -> dict[str, Any]:
     """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
     ``default_xy``, ``default_anchor_m`` (3,, the anchor's reference) and ``default_level_m``: what the
     runtime uses where its segmenter finds no food (the training demos' means); ``train_radius_m``: the demos' bowl
     radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl);
     ``train_room_m``: the demos' median room ahead of the anchor (``bc.model.room_scale``);
-    ``reference_scoop_m``: the reference scoop (L, 5) (``bc.model.reference_scoop``)."""
+    ``reference_scoop_m``: the reference scoops, one (L_g, 5) per food-depth group
+    (``bc.model.reference_scoop``, ``reference_bins``), and ``reference_edges_m`` the groups' edges."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -427,8 +476,13 @@ def save_policy(
         "train_room_m": float(train_room_m),
         "demos": demos,
     }
-    if reference_scoop_m is not None:
-        config_doc["reference_scoop_m"] = [[float(v) for v in row] for row in reference_scoop_m]
+    if reference_scoop_m is not None:  # one group: its table alone (the format before reference_bins)
+        tables = [[[float(v) for v in row] for row in ref] for ref in reference_scoop_m]
+        if len(tables) == 1:
+            config_doc["reference_scoop_m"] = tables[0]
+        else:
+            config_doc["reference_scoops_m"] = tables
+            config_doc["reference_edges_m"] = [float(e) for e in reference_edges_m or []]
     model.eval()
     save_checkpoint(folder, model, config_doc, meta, dtype=torch.float16 if cfg.storage == "fp16" else None)
     return config_doc
@@ -489,9 +543,9 @@ def train_bc(
             if part is not None:
                 part.hscale = _demo_scales(part, train_room)
     if cfg.model.reference_scoop:
-        train.reference = reference_scoop(train)
+        train.reference, train.reference_edges = reference_scoops(train, cfg.model.reference_bins)
         if valid is not None:
-            valid.reference = train.reference
+            valid.reference, valid.reference_edges = train.reference, train.reference_edges
     log(f"BC data: {len(train_names)} train demos ({len(train)} steps), {len(valid_names)} valid demos; "
         f"scoop point found in {sum(train.scoop_point_found)}/{len(train_names)} train demos"
         + (f"; {copies} augmented copies of every training frame" if copies else ""))
@@ -542,7 +596,9 @@ def train_bc(
     config_doc = save_policy(policy_dir, model, rep_cfg, cfg, foods, max_steps, defaults.xy.tolist(), demos, meta,
                              default_anchor_m=defaults.anchor.tolist(), default_level_m=defaults.level,
                              train_radius_m=defaults.radius, train_room_m=train_room,
-                             reference_scoop_m=None if train.reference is None else train.reference.tolist())
+                             reference_scoop_m=None if train.reference is None else [r.tolist()
+                                                                                     for r in train.reference],
+                             reference_edges_m=train.reference_edges)
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

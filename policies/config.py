@@ -180,6 +180,14 @@ class BCModelConfig(_Strict):
         description="with reference_scoop: the scoop is done when the reference ends (its steps), not when the "
         "progress head says so",
     )
+    reference_bins: int = Field(
+        default=1,
+        ge=1,
+        description="with reference_scoop: the training demos are split by how full the bowl is where they scoop "
+        "(the food's height over the estimated floor at the anchor) into this many groups of equal count, each with "
+        "its own median scoop; a scoop's reference is its group's, by the depth the camera measures (a nearly "
+        "empty bowl's scoop dives less below the surface than a full one's). 1: one median scoop",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -198,7 +206,8 @@ class BCModelConfig(_Strict):
                              "is fed anyway)")
         for key, on in (("residual_bound_m", self.residual_bound_m is not None),
                         ("residual_bound_rad", self.residual_bound_rad is not None),
-                        ("reference_timing", self.reference_timing)):
+                        ("reference_timing", self.reference_timing),
+                        ("reference_bins", self.reference_bins > 1)):
             if on and not self.reference_scoop:
                 raise ValueError(f"{key} needs reference_scoop: true (it bounds or times the offset from the "
                                  "reference scoop)")

@@ -41,7 +41,7 @@ from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import resize, to_float
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.representation import RepresentationModel
-from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, scoop_anchor
+from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, depth_group, food_depth_m, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
 #: an anchored policy's dish never goes lower over the estimated bowl floor than this: the
@@ -238,12 +238,17 @@ class BCRuntime:
         self.heading = self.bc_cfg.model.anchor_heading
         self.anchor_z = self.bc_cfg.model.anchor_z
         self.lowest_input = self.bc_cfg.model.lowest_input
-        self.reference: NDArray[np.float64] | None = None  # bc.model.reference_scoop: (L, 5)
+        #: bc.model.reference_scoop: one reference scoop (L_g, 5) per food-depth group, the groups' edges [m]
+        self.references: list[NDArray[np.float64]] | None = None
+        self.reference_edges: list[float] = []
         if self.bc_cfg.model.reference_scoop:
-            if "reference_scoop_m" not in cfg:
+            tables = ([cfg["reference_scoop_m"]] if "reference_scoop_m" in cfg else cfg.get("reference_scoops_m"))
+            self.reference_edges = [float(e) for e in cfg.get("reference_edges_m", [])]
+            if not tables or len(tables) != len(self.reference_edges) + 1:
                 raise CheckpointError("this policy was trained with bc.model.reference_scoop but its checkpoint "
-                                      "holds no reference_scoop_m: retrain it")
-            self.reference = np.asarray(cfg["reference_scoop_m"], dtype=np.float64).reshape(-1, TIP_DIM)
+                                      "holds no reference_scoop_m (or reference_scoops_m with one more table than "
+                                      "reference_edges_m): retrain it")
+            self.references = [np.asarray(t, dtype=np.float64).reshape(-1, TIP_DIM) for t in tables]
         self.default_anchor = default_anchor(cfg, self.anchor_z, self.default_xy)
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
@@ -261,6 +266,8 @@ class BCRuntime:
         self.scoop_point_found: bool | None = None
         self._t0: float | None = None
         self._step = 0
+        self.reference: NDArray[np.float64] | None = None  # this scoop's reference (its food-depth group's)
+        self.reference_group: int | None = None
         if seed is not None:
             self._gen.manual_seed(int(seed))
 
@@ -328,7 +335,11 @@ class BCRuntime:
                 self._low = min(self._low, float(tip_a[2]))
                 inputs.append(self._low - float(point[2]))
             ref_step = None  # bc.model.reference_scoop: the reference scoop's pose at this step (its last after)
-            if self.reference is not None:
+            if self.references is not None:
+                if self.reference is None:  # the group of the depth measured once per scoop (none: the middle)
+                    depth = food_depth_m(anchor) if self.scoop_point_found else float("nan")
+                    self.reference_group = depth_group(depth, self.reference_edges)
+                    self.reference = self.references[self.reference_group]
                 ref_step = self.reference[min(self._step, len(self.reference) - 1)]
                 inputs.extend(ref_step)
             extra = torch.tensor([inputs], dtype=torch.float32)

@@ -125,6 +125,21 @@ class ScoopAnchor:
         return point.copy(), float(self.rim_gap_m)
 
 
+def food_depth_m(anchor: ScoopAnchor) -> float:
+    """How full the bowl is where it is scooped: the food's height over the estimated floor at the
+    scoop point [m] (``bc.model.reference_bins``)."""
+    return float(anchor.point_m[2] - anchor.floor_z_m)
+
+
+def depth_group(depth_m: float, edges_m: list[float]) -> int:
+    """Which of the ``len(edges_m) + 1`` food-depth groups (ascending edges [m]) ``depth_m`` falls
+    in; a depth not measured (NaN: no food found) goes to the middle group (of an even count, the
+    deeper of the two)."""
+    if not np.isfinite(depth_m):
+        return (len(edges_m) + 1) // 2
+    return int(np.searchsorted(np.asarray(edges_m, dtype=np.float64), depth_m, side="right"))
+
+
 def _corners_inside(
     xy: NDArray[np.float64], yaw: float, centre_xy: NDArray[np.float64], radius_m: float
 ) -> NDArray[np.bool_]:

@@ -475,9 +475,9 @@ def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corr
                   tip=tt.clone(), tip_targets=tt, anchor=torch.zeros(n, 5), level=z, t_rel=z, xy=torch.zeros(n, 2),
                   progress=z, hist=hist, demos=["a", "b", "c"], lengths=lengths, scoop_point_found=[True] * 3,
                   radius=[0.06] * 3)
-    data.reference = reference_scoop(data)
+    data.reference = [reference_scoop(data)]
     # demo c resampled to 3 steps: 0.20, 0.10, 0.20; the per-step median of the three demos
-    torch.testing.assert_close(data.reference[:, 2], torch.tensor([0.12, 0.02, 0.10]))
+    torch.testing.assert_close(data.reference[0][:, 2], torch.tensor([0.12, 0.02, 0.10]))
     on = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True}})
     idx = torch.arange(n)
     tgt = _targets(on, data, idx, data.anchor)
@@ -496,7 +496,7 @@ def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corr
         m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.01, 0.0, 0.0]))
     folder = tmp_path / "policy"
     save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=data.reference.tolist())
+                reference_scoop_m=[data.reference[0].tolist()])
     rt = load_runtime(folder)
     from policies.scene_anchor import ScoopAnchor
 
@@ -538,7 +538,7 @@ def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_wit
         m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.03, 0.0, 0.0]))  # 30 mm up: bounded to 5 mm
     folder = tmp_path / "policy"
     save_policy(folder, m, REP, cfg, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=ref)
+                reference_scoop_m=[ref])
     rt = load_runtime(folder)
     img = np.zeros((48, 48, 3), dtype=np.uint8)
     q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
@@ -548,6 +548,75 @@ def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_wit
     np.testing.assert_allclose([a.tip_target[2] for a in acts], 0.03 + 0.005 + np.array([0.10, 0.02, 0.10]),
                                atol=1e-4)
     assert [a.done for a in acts] == [False, False, True]  # the progress head (untrained) is not asked
+
+
+def test_reference_bins_give_each_food_depth_group_its_own_median_scoop(tmp_path: Path) -> None:
+    """reference_bins: the demos are split into equal-count groups by the food's depth at their
+    anchor; each group's reference is its own demos' median, each step's reference is its demo's
+    group's; at run time the measured depth picks the group (no food found: the middle one), and a
+    split that leaves a group empty, or a checkpoint whose tables and edges disagree, is a clear error."""
+    from policies.bc_train import BCData, _targets, reference_scoops
+    from policies.checkpoint import CheckpointError
+    from policies.data import DataError
+    from policies.scene_anchor import ScoopAnchor, depth_group
+
+    lengths = [3, 3, 3, 3]
+    n = sum(lengths)
+    tt = torch.zeros(n, 5)  # the deep demos dive 40 mm, the shallow ones 10 mm (anchors at the origin)
+    tt[:, 2] = torch.tensor([0.0, -0.04, 0.0, 0.0, -0.041, 0.0, 0.0, -0.01, 0.0, 0.0, -0.011, 0.0])
+    z = torch.zeros(n)
+    hist = torch.stack([torch.arange(n), torch.arange(n)], dim=1)
+    data = BCData(wrist_f=torch.zeros(n, 3), env_f=torch.zeros(n, 3), q=torch.zeros(n, 6), actions=torch.zeros(n, 6),
+                  tip=tt.clone(), tip_targets=tt, anchor=torch.zeros(n, 5), level=z, t_rel=z, xy=torch.zeros(n, 2),
+                  progress=z, hist=hist, demos=["a", "b", "c", "d"], lengths=lengths, scoop_point_found=[True] * 4,
+                  radius=[0.06] * 4, depth=[0.06, 0.05, 0.03, 0.025])
+    refs, edges = reference_scoops(data, 2)
+    assert len(refs) == 2 and len(edges) == 1 and 0.03 < edges[0] < 0.05
+    assert data.depth is not None and [depth_group(d, edges) for d in data.depth] == [1, 1, 0, 0]
+    assert depth_group(float("nan"), edges) == 1 and depth_group(float("nan"), [0.01, 0.02]) == 1
+    torch.testing.assert_close(refs[0][1, 2], torch.tensor(-0.0105))  # the shallow pair's median dive
+    torch.testing.assert_close(refs[1][1, 2], torch.tensor(-0.0405))
+    data.reference, data.reference_edges = refs, edges
+    on = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True, "reference_bins": 2}})
+    tgt = _targets(on, data, torch.arange(n), data.anchor)
+    assert float(tgt[:, 2].abs().max()) < 0.001  # each demo is within 0.5 mm of its own group's median
+    one, no_edges = reference_scoops(data, 1)
+    assert no_edges == [] and abs(float(one[0][1, 2]) - (-0.0255)) < 1e-6  # one group: the median of all four
+    single = BCData(**{**data.__dict__, "reference": one, "reference_edges": []})
+    assert float(_targets(on, single, torch.arange(n), data.anchor)[:, 2].abs().max()) > 0.014  # 15 mm off
+    with pytest.raises(ValueError, match="reference_bins needs reference_scoop"):
+        BCModelConfig.model_validate({"action": "anchored", "reference_bins": 2})
+    flat = BCData(**{**data.__dict__, "depth": [0.02] * 4, "reference": None, "reference_edges": []})
+    with pytest.raises(DataError, match="group 1 of 2 holds no training demo"):
+        reference_scoops(flat, 2)
+
+    m = _model(on)
+    with torch.no_grad():
+        m.bc.act_std.fill_(1e-6)
+        m.bc.act_mean.zero_()
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+                reference_scoop_m=[r.tolist() for r in refs], reference_edges_m=edges)
+    rt = load_runtime(folder)
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    dives = []
+    for surface, found in ((0.066, True), (0.034, True), (0.034, False)):  # floor at 6 mm: 60 and 28 mm of food
+        rt.reset(seed=0)
+        rt._anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, surface]), rim_gap_m=0.03, xy=(0.5, 0.5),
+                                 floor_z_m=0.006, radius_m=0.0)
+        rt.scoop_point_found = found
+        acts = [rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, 0.1, 0.0, 0.0])) for i in range(2)]
+        dives.append((rt.reference_group, acts[1].tip_target[2] - surface))
+    assert [g for g, _ in dives] == [1, 0, 1]
+    # no food found: the middle (deep) group's dive, held at the floor bound (10 mm over the 6 mm floor)
+    np.testing.assert_allclose([d for _, d in dives], [-0.0405, -0.0105, 0.016 - 0.034], atol=1e-4)
+    doc = json.loads((folder / "checkpoint.json").read_text())
+    assert "reference_scoop_m" not in doc["config"] and len(doc["config"]["reference_scoops_m"]) == 2
+    doc["config"]["reference_edges_m"] = []
+    (folder / "checkpoint.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match="one more table than reference_edges_m"):
+        load_runtime(folder)
 
 
 def test_the_room_scale_fits_the_demonstrated_drag_into_the_room_ahead_of_the_anchor(tmp_path: Path) -> None:

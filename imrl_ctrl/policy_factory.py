@@ -203,10 +203,16 @@ class LearnedPolicy:
         info: dict[str, Any] = {"scoop_point_found": self.runtime.scoop_point_found, "progress": self.last_progress}
         anchor = getattr(self.runtime, "anchor", None)
         if getattr(self.runtime, "anchored", False) and anchor is not None:
+            from policies.scene_anchor import food_depth_m
+
             info.update(anchor_m=[round(float(v), 4) for v in anchor.point_m], rim_gap_m=round(anchor.rim_gap_m, 4),
                         bowl_radius_m=round(anchor.radius_m, 4),
                         heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds,
-                        handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1), stall_holds=self.stall_holds)
+                        handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1), stall_holds=self.stall_holds,
+                        food_depth_m=round(food_depth_m(anchor), 4))
+            group = getattr(self.runtime, "reference_group", None)
+            if group is not None:  # bc.model.reference_scoop: which food-depth group's reference it followed
+                info["reference_group"] = group
         return info
 
 

@@ -258,6 +258,8 @@ def test_an_anchored_policy_outputs_tip_poses_that_the_adapter_turns_into_joint_
     anchor = policy.runtime.anchor
     assert anchor is not None
     assert policy.plan_info["anchor_m"] == [round(float(v), 4) for v in anchor.point_m]
+    assert policy.plan_info["food_depth_m"] == round(float(anchor.point_m[2] - anchor.floor_z_m), 4)
+    assert "reference_group" not in policy.plan_info  # no reference scoop
     reached = tip_params(np.asarray(target.q))
     expected = np.array([*anchor.point_m, 0.0, 0.0]) + m.bc.act_mean.double().numpy()
     np.testing.assert_allclose(reached, expected, atol=0.02)  # within the mixture's spread around its mean

@@ -213,6 +213,10 @@ class LearnedPolicy:
             group = getattr(self.runtime, "reference_group", None)
             if group is not None:  # bc.model.reference_scoop: which food-depth group's reference it followed
                 info["reference_group"] = group
+                info["reference_waits"] = int(getattr(self.runtime, "reference_waits", 0))
+                lags = np.asarray(getattr(self.runtime, "tracking_lags_m", []), dtype=np.float64)
+                if lags.size:  # how far the measured tip was from the last tip target, per policy step [mm]
+                    info["tracking_lag_mm"] = [round(float(v) * 1000.0, 1) for v in np.percentile(lags, [50, 90, 100])]
         return info
 
 

@@ -180,6 +180,14 @@ class BCModelConfig(_Strict):
         description="with reference_scoop: the scoop is done when the reference ends (its steps), not when the "
         "progress head says so",
     )
+    reference_wait_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="with reference_scoop: at run time the reference scoop moves on to its next step only where the "
+        "measured tip came within this of the last tip target [m]; farther (the safety layer braked, a bound held "
+        "the spoon) it waits, so a scoop held up is not cut short by the reference's clock (the demos always "
+        "tracked it). The scoop still ends after max_steps at the latest. null: one reference step per policy step",
+    )
     reference_bins: int = Field(
         default=1,
         ge=1,
@@ -207,7 +215,8 @@ class BCModelConfig(_Strict):
         for key, on in (("residual_bound_m", self.residual_bound_m is not None),
                         ("residual_bound_rad", self.residual_bound_rad is not None),
                         ("reference_timing", self.reference_timing),
-                        ("reference_bins", self.reference_bins > 1)):
+                        ("reference_bins", self.reference_bins > 1),
+                        ("reference_wait_m", self.reference_wait_m is not None)):
             if on and not self.reference_scoop:
                 raise ValueError(f"{key} needs reference_scoop: true (it bounds or times the offset from the "
                                  "reference scoop)")

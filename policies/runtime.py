@@ -268,6 +268,10 @@ class BCRuntime:
         self._step = 0
         self.reference: NDArray[np.float64] | None = None  # this scoop's reference (its food-depth group's)
         self.reference_group: int | None = None
+        self._ref_i = 0  # the reference's step this policy step follows
+        self._last_tip_target: NDArray[np.float64] | None = None
+        self.reference_waits = 0  # policy steps the reference waited for the spoon (``reference_wait_m``)
+        self.tracking_lags_m: list[float] = []  # per step: the measured tip's distance from the last tip target
         if seed is not None:
             self._gen.manual_seed(int(seed))
 
@@ -340,7 +344,7 @@ class BCRuntime:
                     depth = food_depth_m(anchor) if self.scoop_point_found else float("nan")
                     self.reference_group = depth_group(depth, self.reference_edges)
                     self.reference = self.references[self.reference_group]
-                ref_step = self.reference[min(self._step, len(self.reference) - 1)]
+                ref_step = self.reference[min(self._reference_step(tip_a), len(self.reference) - 1)]
                 inputs.extend(ref_step)
             extra = torch.tensor([inputs], dtype=torch.float32)
         xy = self._scoop_point(env_rgb)
@@ -362,17 +366,33 @@ class BCRuntime:
         self._step += 1
         mc = self.bc_cfg.model
         if self.reference is not None and mc.reference_timing:  # the reference's steps, not the progress head
-            done = self._step >= len(self.reference)
+            done = self._ref_i >= len(self.reference) - 1 or self._step >= self.max_steps
         else:
             done = progress >= mc.done_progress or self._step >= self.max_steps
         if self.anchored:
             if ref_step is not None:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
+            self._last_tip_target = tip_target.copy()
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
 
+
+
+    def _reference_step(self, tip: NDArray[np.float64]) -> int:
+        """The reference's step for this policy step: the next one, unless ``reference_wait_m`` is set
+        and the measured tip is farther than it from the last tip target (then the same one again)."""
+        if self._last_tip_target is None:
+            return self._ref_i
+        lag = float(np.linalg.norm(tip[:3] - self._last_tip_target[:3]))
+        self.tracking_lags_m.append(lag)
+        wait = self.bc_cfg.model.reference_wait_m
+        if wait is not None and lag > wait:
+            self.reference_waits += 1
+        else:
+            self._ref_i += 1
+        return self._ref_i
 
 
 def bound_residual(

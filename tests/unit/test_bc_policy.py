@@ -552,6 +552,51 @@ def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_wit
     assert [a.done for a in acts] == [False, False, True]  # the progress head (untrained) is not asked
 
 
+def test_the_reference_waits_for_a_spoon_that_did_not_follow_and_the_step_limit_still_ends_the_scoop(
+    tmp_path: Path,
+) -> None:
+    """reference_wait_m: the reference moves on only where the measured tip came within the bound of
+    the last tip target; a tip held back (a brake) repeats the reference's step and is counted, the
+    reference's timing ends the scoop at its last step, and max_steps ends a scoop held forever."""
+    from policies.scene_anchor import ScoopAnchor
+
+    with pytest.raises(ValueError, match="reference_wait_m needs reference_scoop"):
+        BCModelConfig.model_validate({"action": "anchored", "reference_wait_m": 0.008})
+    ref = [[0.0, 0.0, z, 0.0, 0.0] for z in (0.10, 0.07, 0.04, 0.02)]
+    cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True,
+                                                  "reference_timing": True, "reference_wait_m": 0.008}})
+    m = _model(cfg)
+    with torch.no_grad():
+        m.bc.act_std.fill_(1e-6)
+        m.bc.act_mean.zero_()
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, cfg, ["a"], 6, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+                reference_scoop_m=[ref])
+    rt = load_runtime(folder)
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=-0.5)
+
+    def run(held: list[bool]) -> list[tuple[float, bool]]:
+        rt.reset(seed=0)
+        rt._anchor = anchor
+        out, tip = [], np.array([0.15, -0.3, 0.13, 0.0, 0.0])
+        for i, hold in enumerate(held):
+            a = rt.act(img, img, q, 0.1 * i, tip=tip)
+            out.append((round(float(a.tip_target[2]) - 0.03, 4), a.done))
+            # the spoon reached the target; held: it stays 30 mm above it
+            tip = a.tip_target + np.array([0.0, 0.0, 0.03 if hold else 0.0, 0.0, 0.0])
+        return out
+
+    assert run([False] * 4) == [(0.10, False), (0.07, False), (0.04, False), (0.02, True)]
+    assert rt.reference_waits == 0 and max(rt.tracking_lags_m) < 1e-6
+    assert run([False, True, True, False, False, False]) == [(0.10, False), (0.07, False), (0.07, False),
+                                                              (0.07, False), (0.04, False), (0.02, True)]
+    assert rt.reference_waits == 2 and max(rt.tracking_lags_m) == pytest.approx(0.03, abs=1e-6)
+    forever = run([True] * 6)
+    assert [d for _, d in forever] == [False] * 5 + [True] and {z for z, _ in forever[1:]} == {0.10}
+
+
 def test_reference_bins_give_each_food_depth_group_its_own_median_scoop(tmp_path: Path) -> None:
     """reference_bins: the demos are split into equal-count groups by the food's depth at their
     anchor; each group's reference is its own demos' median, each step's reference is its demo's

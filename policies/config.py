@@ -186,7 +186,8 @@ class BCModelConfig(_Strict):
         description="with reference_scoop: at run time the reference scoop moves on to its next step only where the "
         "measured tip came within this of the last tip target [m]; farther (the safety layer braked, a bound held "
         "the spoon) it waits, so a scoop held up is not cut short by the reference's clock (the demos always "
-        "tracked it). The scoop still ends after max_steps at the latest. null: one reference step per policy step",
+        "tracked it), for at most 5 policy steps in a row (a target the layer keeps refusing is not reached by asking "
+        "again). The scoop still ends after max_steps at the latest. null: one reference step per policy step",
     )
     reference_bins: int = Field(
         default=1,

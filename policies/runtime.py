@@ -44,6 +44,8 @@ from policies.representation import RepresentationModel
 from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, depth_group, food_depth_m, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
+#: bc.model.reference_wait_m: the reference waits for the spoon at most this many policy steps in a row
+REFERENCE_WAIT_MAX_STEPS = 5
 #: an anchored policy's dish never goes lower over the estimated bowl floor than this: the
 #: demonstrations' lowest planned tip is floor + 7-8 mm, and the arm settles a few mm under its
 #: target when the layer brakes it there (its 2.5 mm margin then stops every scoop) [m]
@@ -271,6 +273,7 @@ class BCRuntime:
         self._ref_i = 0  # the reference's step this policy step follows
         self._last_tip_target: NDArray[np.float64] | None = None
         self.reference_waits = 0  # policy steps the reference waited for the spoon (``reference_wait_m``)
+        self._waiting = 0  # ... in a row, now
         self.tracking_lags_m: list[float] = []  # per step: the measured tip's distance from the last tip target
         if seed is not None:
             self._gen.manual_seed(int(seed))
@@ -382,16 +385,20 @@ class BCRuntime:
 
     def _reference_step(self, tip: NDArray[np.float64]) -> int:
         """The reference's step for this policy step: the next one, unless ``reference_wait_m`` is set
-        and the measured tip is farther than it from the last tip target (then the same one again)."""
+        and the measured tip is farther than it from the last tip target (then the same one again, for
+        at most ``REFERENCE_WAIT_MAX_STEPS`` steps in a row: a target the safety layer keeps refusing
+        is not reached by asking again)."""
         if self._last_tip_target is None:
             return self._ref_i
         lag = float(np.linalg.norm(tip[:3] - self._last_tip_target[:3]))
         self.tracking_lags_m.append(lag)
         wait = self.bc_cfg.model.reference_wait_m
-        if wait is not None and lag > wait:
+        if wait is not None and lag > wait and self._waiting < REFERENCE_WAIT_MAX_STEPS:
             self.reference_waits += 1
+            self._waiting += 1
         else:
             self._ref_i += 1
+            self._waiting = 0
         return self._ref_i
 
 

@@ -556,8 +556,9 @@ def test_the_reference_waits_for_a_spoon_that_did_not_follow_and_the_step_limit_
     tmp_path: Path,
 ) -> None:
     """reference_wait_m: the reference moves on only where the measured tip came within the bound of
-    the last tip target; a tip held back (a brake) repeats the reference's step and is counted, the
-    reference's timing ends the scoop at its last step, and max_steps ends a scoop held forever."""
+    the last tip target; a tip held back (a brake) repeats the reference's step and is counted, for
+    at most REFERENCE_WAIT_MAX_STEPS steps in a row, the reference's timing ends the scoop at its
+    last step, and max_steps ends a scoop held forever."""
     from policies.scene_anchor import ScoopAnchor
 
     with pytest.raises(ValueError, match="reference_wait_m needs reference_scoop"):
@@ -570,7 +571,7 @@ def test_the_reference_waits_for_a_spoon_that_did_not_follow_and_the_step_limit_
         m.bc.act_std.fill_(1e-6)
         m.bc.act_mean.zero_()
     folder = tmp_path / "policy"
-    save_policy(folder, m, REP, cfg, ["a"], 6, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+    save_policy(folder, m, REP, cfg, ["a"], 9, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
                 reference_scoop_m=[ref])
     rt = load_runtime(folder)
     img = np.zeros((48, 48, 3), dtype=np.uint8)
@@ -593,8 +594,9 @@ def test_the_reference_waits_for_a_spoon_that_did_not_follow_and_the_step_limit_
     assert run([False, True, True, False, False, False]) == [(0.10, False), (0.07, False), (0.07, False),
                                                               (0.07, False), (0.04, False), (0.02, True)]
     assert rt.reference_waits == 2 and max(rt.tracking_lags_m) == pytest.approx(0.03, abs=1e-6)
-    forever = run([True] * 6)
-    assert [d for _, d in forever] == [False] * 5 + [True] and {z for z, _ in forever[1:]} == {0.10}
+    # held forever: 5 waits in a row (REFERENCE_WAIT_MAX_STEPS), then on, and max_steps (9) ends it
+    forever = run([True] * 9)
+    assert [z for z, _ in forever] == [0.10] * 6 + [0.07] * 3 and [d for _, d in forever] == [False] * 8 + [True]
 
 
 def test_reference_bins_give_each_food_depth_group_its_own_median_scoop(tmp_path: Path) -> None:

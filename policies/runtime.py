@@ -41,7 +41,14 @@ from policies.config import BCTrainConfig, RepresentationTrainConfig
 from policies.data import resize, to_float
 from policies.geometry import SCOOP_POINT_M_PX, SCOOP_POINT_R_PX, EmptyMaskError, scoop_point
 from policies.representation import RepresentationModel
-from policies.scene_anchor import HEADING_OFFSETS_DEG, ScoopAnchor, depth_group, food_depth_m, scoop_anchor
+from policies.scene_anchor import (
+    DISH_HALF_WIDTH_M,
+    HEADING_OFFSETS_DEG,
+    ScoopAnchor,
+    depth_group,
+    food_depth_m,
+    scoop_anchor,
+)
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
 #: bc.model.reference_wait_m: the reference waits for the spoon at most this many policy steps in a row
@@ -58,6 +65,10 @@ WALL_CLEARANCE_M = 0.02
 #: bowl, at any height up to 15 mm over the rim) [m]
 BACK_RIM_MARGIN_M = 0.015
 BACK_WALL_CLEARANCE_M = 0.010
+#: ... and its back's corners (``scene_anchor.DISH_HALF_WIDTH_M``, its half width and 2 mm, to each
+#: side of the centre) this far: in a Quickstart scoop the centre was 12 mm inside the wall and a
+#: corner 2.7 mm, and the layer braked the spoon 63 times [m]
+BACK_CORNER_CLEARANCE_M = 0.004
 #: the dish's length from its tip to its back (``imrl_ctrl.sim.robot.DISH_TIP_FROM_BACK_M``) [m]
 DISH_LENGTH_M = 0.0445
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
@@ -166,7 +177,8 @@ def bound_to_bowl(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> NDArr
 def keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> None:
     """Keep the dish inside the estimated wall (in place): where the dish's back is no higher than
     ``BACK_RIM_MARGIN_M`` over the rim, the whole dish moves toward the bowl's centre until its back
-    is ``BACK_WALL_CLEARANCE_M`` inside the wall (the expert's entry moves forward until the spoon
+    is ``BACK_WALL_CLEARANCE_M`` inside the wall and each of its back's corners
+    ``BACK_CORNER_CLEARANCE_M`` (the expert's entry moves forward until the spoon
     clears, the demos' backs stay 10 mm inside); then, below the rim, the tip keeps the dish's half
     width and a margin from the wall."""
     if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
@@ -174,11 +186,15 @@ def keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> No
     rim_z = anchor.rim_z_m
     pitch, yaw = float(tip_target[3]), float(tip_target[4])
     if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
-        back = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * np.array([np.cos(yaw), np.sin(yaw)])
-        off = back - anchor.centre_m
-        d, room = float(np.linalg.norm(off)), anchor.radius_m - BACK_WALL_CLEARANCE_M
-        if d > room:
-            tip_target[:2] += off * (room / d - 1.0)
+        along = np.array([np.cos(yaw), np.sin(yaw)])
+        side = DISH_HALF_WIDTH_M * np.array([-along[1], along[0]])
+        for dxy, clearance in ((0.0, BACK_WALL_CLEARANCE_M), (side, BACK_CORNER_CLEARANCE_M),
+                               (-side, BACK_CORNER_CLEARANCE_M)):
+            point = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * along + dxy
+            off = point - anchor.centre_m
+            d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
+            if d > room:
+                tip_target[:2] += off * (room / d - 1.0)
     if tip_target[2] < rim_z:
         off = tip_target[:2] - anchor.centre_m
         d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M

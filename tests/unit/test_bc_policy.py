@@ -778,15 +778,17 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     """Below the rim the tip keeps WALL_CLEARANCE_M from the wall; where the dish's back is no higher
     than BACK_RIM_MARGIN_M over the rim, the whole dish moves toward the centre until its back is
     BACK_WALL_CLEARANCE_M inside (a smaller bowl than the demos': the back met the rim and the layer
-    braked every plan). Higher up nothing changes."""
+    braked every plan) and each corner of the back BACK_CORNER_CLEARANCE_M inside (a scoop near the
+    wall: a corner 2.7 mm from it). Higher up nothing changes."""
     from policies.runtime import (
+        BACK_CORNER_CLEARANCE_M,
         BACK_RIM_MARGIN_M,
         BACK_WALL_CLEARANCE_M,
         DISH_LENGTH_M,
         WALL_CLEARANCE_M,
         keep_inside_wall,
     )
-    from policies.scene_anchor import ScoopAnchor
+    from policies.scene_anchor import DISH_HALF_WIDTH_M, ScoopAnchor
 
     c = np.array([0.15, -0.30])
     anchor = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.03]), rim_gap_m=0.04, xy=(0.5, 0.5), floor_z_m=0.006,
@@ -811,6 +813,14 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     t = high.copy()
     keep_inside_wall(t, anchor)
     np.testing.assert_array_equal(t, high)
+    # the back's centre 42 mm out (inside its 10 mm), its left corner 58 mm: at the wall
+    side = np.array([c[0] + 0.02, c[1] + 0.035, 0.05, 0.3, 0.0])
+    t = side.copy()
+    keep_inside_wall(t, anchor)
+    corners = [back(t) + np.array([0.0, w]) for w in (DISH_HALF_WIDTH_M, -DISH_HALF_WIDTH_M)]
+    assert max(np.linalg.norm(p - c) for p in corners) == pytest.approx(0.058 - BACK_CORNER_CLEARANCE_M, abs=1e-9)
+    assert np.linalg.norm(t[:2] - c) < np.linalg.norm(side[:2] - c) and t[1] < side[1]  # toward the centre
+    np.testing.assert_array_equal(t[2:], side[2:])
     tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])  # tipped up, the tip 50 mm out below the rim
     t = tip_out.copy()
     keep_inside_wall(t, anchor)

@@ -189,6 +189,14 @@ class BCModelConfig(_Strict):
         "tracked it), for at most 5 policy steps in a row (a target the layer keeps refusing is not reached by asking "
         "again). The scoop still ends after max_steps at the latest. null: one reference step per policy step",
     )
+    back_corner_clearance_m: float | None = Field(
+        default=None,
+        ge=0.0,
+        description="an anchored policy's run-time wall bound also keeps the dish's back corners (its half width and "
+        "2 mm to each side of the back's centre) this far inside the estimated wall where the back is below the "
+        "rim's margin [m]; null: only the back's centre (10 mm) and the tip. In a Quickstart scoop near the wall "
+        "the centre was 12 mm inside and a corner 2.7 mm, and the safety layer braked the spoon 63 times",
+    )
     reference_bins: int = Field(
         default=1,
         ge=1,
@@ -223,6 +231,8 @@ class BCModelConfig(_Strict):
                                  "reference scoop)")
         if self.action != "anchored":  # the options of the anchor's frame: (key, its value as written, needs one)
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
+                                   ("back_corner_clearance_m", str(self.back_corner_clearance_m),
+                                    self.back_corner_clearance_m is not None),
                                    ("room_scale", "true", self.room_scale),
                                    ("lowest_input", "true", self.lowest_input),
                                    ("reference_scoop", "true", self.reference_scoop),

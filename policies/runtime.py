@@ -65,10 +65,6 @@ WALL_CLEARANCE_M = 0.02
 #: bowl, at any height up to 15 mm over the rim) [m]
 BACK_RIM_MARGIN_M = 0.015
 BACK_WALL_CLEARANCE_M = 0.010
-#: ... and its back's corners (``scene_anchor.DISH_HALF_WIDTH_M``, its half width and 2 mm, to each
-#: side of the centre) this far: in a Quickstart scoop the centre was 12 mm inside the wall and a
-#: corner 2.7 mm, and the layer braked the spoon 63 times [m]
-BACK_CORNER_CLEARANCE_M = 0.004
 #: the dish's length from its tip to its back (``imrl_ctrl.sim.robot.DISH_TIP_FROM_BACK_M``) [m]
 DISH_LENGTH_M = 0.0445
 #: the ``kind`` of a deployable policy checkpoint (checkpoint.json's config)
@@ -164,23 +160,28 @@ def radius_scale(anchor: ScoopAnchor, train_radius_m: float) -> NDArray[np.float
     return np.array([s, s, 1.0, 1.0, 1.0])
 
 
-def bound_to_bowl(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> NDArray[np.float64]:
+def bound_to_bowl(
+    tip_target: NDArray[np.float64], anchor: ScoopAnchor, corner_clearance_m: float | None = None
+) -> NDArray[np.float64]:
     """The tip target (x, y, z, pitch, yaw) kept inside the bowl as perceived (in place, and
     returned): the dish's lowest point (its back, when tipped up) ``FLOOR_CLEARANCE_M`` over the
     estimated floor, and the dish inside the estimated wall (``keep_inside_wall``)."""
     low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
     tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
-    keep_inside_wall(tip_target, anchor)
+    keep_inside_wall(tip_target, anchor, corner_clearance_m)
     return tip_target
 
 
-def keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> None:
+def keep_inside_wall(
+    tip_target: NDArray[np.float64], anchor: ScoopAnchor, corner_clearance_m: float | None = None
+) -> None:
     """Keep the dish inside the estimated wall (in place): where the dish's back is no higher than
     ``BACK_RIM_MARGIN_M`` over the rim, the whole dish moves toward the bowl's centre until its back
-    is ``BACK_WALL_CLEARANCE_M`` inside the wall and each of its back's corners
-    ``BACK_CORNER_CLEARANCE_M`` (the expert's entry moves forward until the spoon
-    clears, the demos' backs stay 10 mm inside); then, below the rim, the tip keeps the dish's half
-    width and a margin from the wall."""
+    is ``BACK_WALL_CLEARANCE_M`` inside the wall and, with ``corner_clearance_m``
+    (``bc.model.back_corner_clearance_m``), each of its back's corners (``DISH_HALF_WIDTH_M`` to
+    each side) that far (the expert's entry moves forward until the spoon clears, the demos' backs
+    stay 10 mm inside); then, below the rim, the tip keeps the dish's half width and a margin from
+    the wall."""
     if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
         return
     rim_z = anchor.rim_z_m
@@ -188,8 +189,10 @@ def keep_inside_wall(tip_target: NDArray[np.float64], anchor: ScoopAnchor) -> No
     if tip_target[2] + DISH_LENGTH_M * np.sin(pitch) < rim_z + BACK_RIM_MARGIN_M:
         along = np.array([np.cos(yaw), np.sin(yaw)])
         side = DISH_HALF_WIDTH_M * np.array([-along[1], along[0]])
-        for dxy, clearance in ((0.0, BACK_WALL_CLEARANCE_M), (side, BACK_CORNER_CLEARANCE_M),
-                               (-side, BACK_CORNER_CLEARANCE_M)):
+        points = [(np.zeros(2), BACK_WALL_CLEARANCE_M)]
+        if corner_clearance_m is not None:
+            points += [(side, corner_clearance_m), (-side, corner_clearance_m)]
+        for dxy, clearance in points:
             point = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * along + dxy
             off = point - anchor.centre_m
             d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
@@ -391,7 +394,8 @@ class BCRuntime:
         if self.anchored:
             if ref_step is not None:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
-            tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor)
+            tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
+                                       mc.back_corner_clearance_m)
             self._last_tip_target = tip_target.copy()
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)

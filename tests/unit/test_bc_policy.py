@@ -778,10 +778,10 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     """Below the rim the tip keeps WALL_CLEARANCE_M from the wall; where the dish's back is no higher
     than BACK_RIM_MARGIN_M over the rim, the whole dish moves toward the centre until its back is
     BACK_WALL_CLEARANCE_M inside (a smaller bowl than the demos': the back met the rim and the layer
-    braked every plan) and each corner of the back BACK_CORNER_CLEARANCE_M inside (a scoop near the
-    wall: a corner 2.7 mm from it). Higher up nothing changes."""
+    braked every plan) and, with a corner clearance (bc.model.back_corner_clearance_m), each corner
+    of the back that far inside (a scoop near the wall: a corner 2.7 mm from it). Higher up nothing
+    changes."""
     from policies.runtime import (
-        BACK_CORNER_CLEARANCE_M,
         BACK_RIM_MARGIN_M,
         BACK_WALL_CLEARANCE_M,
         DISH_LENGTH_M,
@@ -813,12 +813,14 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     t = high.copy()
     keep_inside_wall(t, anchor)
     np.testing.assert_array_equal(t, high)
-    # the back's centre 42 mm out (inside its 10 mm), its left corner 58 mm: at the wall
-    side = np.array([c[0] + 0.02, c[1] + 0.035, 0.05, 0.3, 0.0])
+    # the tip 36 mm out and the back's centre 43 mm (inside their bounds), the back's left corner 58 mm: at the wall
+    side = np.array([c[0] + 0.015, c[1] + 0.033, 0.05, 0.3, 0.0])
     t = side.copy()
-    keep_inside_wall(t, anchor)
+    keep_inside_wall(t, anchor)  # without a corner clearance: only the centre, already inside
+    np.testing.assert_array_equal(t, side)
+    keep_inside_wall(t, anchor, 0.004)
     corners = [back(t) + np.array([0.0, w]) for w in (DISH_HALF_WIDTH_M, -DISH_HALF_WIDTH_M)]
-    assert max(np.linalg.norm(p - c) for p in corners) == pytest.approx(0.058 - BACK_CORNER_CLEARANCE_M, abs=1e-9)
+    assert max(np.linalg.norm(p - c) for p in corners) == pytest.approx(0.058 - 0.004, abs=1e-9)
     assert np.linalg.norm(t[:2] - c) < np.linalg.norm(side[:2] - c) and t[1] < side[1]  # toward the centre
     np.testing.assert_array_equal(t[2:], side[2:])
     tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])  # tipped up, the tip 50 mm out below the rim

@@ -299,9 +299,9 @@ def reference_scoops(data: BCData, groups: int) -> tuple[list[torch.Tensor], lis
     """``bc.model.reference_bins``: ``data``'s demos split into ``groups`` of equal count by their
     food depth (``BCData.depth``), each group's median scoop, and the groups' edges [m]. A demo
     without a depth counts in the middle group (as a scoop whose camera found no food)."""
-    rows = _demo_scoops(data)
     if groups == 1:
-        return [torch.as_tensor(median_scoop(rows), dtype=torch.float32)], []
+        return [reference_scoop(data)], []
+    rows = _demo_scoops(data)
     depth = np.asarray(data.depth if data.depth is not None else [np.nan] * len(rows), dtype=np.float64)
     known = depth[np.isfinite(depth)]
     if known.size < groups:

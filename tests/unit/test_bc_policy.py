@@ -458,6 +458,20 @@ def test_the_lowest_input_remembers_the_dive_in_training_and_at_run_time(tmp_pat
     np.testing.assert_allclose(seen, [0.12, 0.02, 0.02, 0.09], atol=1e-6)  # a new scoop forgets the old dive
 
 
+def _fixed_offset_runtime(
+    folder: Path, cfg: BCTrainConfig, offset: list[float], max_steps: int = 20, **reference: Any
+) -> Any:
+    """An anchored policy whose mixture always answers ``offset`` (5,), saved to ``folder`` with
+    ``reference`` (save_policy's reference_scoop_m, reference_edges_m) and loaded."""
+    m = _model(cfg)
+    with torch.no_grad():
+        m.bc.act_std.fill_(1e-6)
+        m.bc.act_mean.copy_(torch.tensor(offset))
+    save_policy(folder, m, REP, cfg, ["a"], max_steps, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
+                **reference)
+    return load_runtime(folder)
+
+
 def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corrections(tmp_path: Path) -> None:
     """reference_scoop: the reference is the demos' median scoop in the anchor's frame (each demo
     resampled to the median length); the mixture's target is the demonstrated pose less the
@@ -491,15 +505,9 @@ def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corr
     with pytest.raises(ValueError, match="reference_scoop"):
         BCModelConfig.model_validate({"action": "absolute", "reference_scoop": True})
 
-    m = _model(on)
-    assert m.bc.extra_dim == 2 * 5 + 1 + 5
-    with torch.no_grad():
-        m.bc.act_std.fill_(1e-6)
-        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.01, 0.0, 0.0]))
     folder = tmp_path / "policy"
-    save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=[data.reference[0].tolist()])
-    rt = load_runtime(folder)
+    rt = _fixed_offset_runtime(folder, on, [0.0, 0.0, 0.01, 0.0, 0.0], reference_scoop_m=[data.reference[0].tolist()])
+    assert rt.model.bc.extra_dim == 2 * 5 + 1 + 5
     from policies.scene_anchor import ScoopAnchor
 
     img = np.zeros((48, 48, 3), dtype=np.uint8)
@@ -534,14 +542,8 @@ def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_wit
     ref = [[0.0, 0.0, 0.10, 0.0, 0.0], [0.01, 0.0, 0.02, 0.0, 0.0], [0.02, 0.0, 0.10, 0.0, 0.0]]
     cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True,
                                                   "residual_bound_m": 0.005, "reference_timing": True}})
-    m = _model(cfg)
-    with torch.no_grad():
-        m.bc.act_std.fill_(1e-6)
-        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, 0.03, 0.0, 0.0]))  # 30 mm up: bounded to 5 mm
-    folder = tmp_path / "policy"
-    save_policy(folder, m, REP, cfg, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=[ref])
-    rt = load_runtime(folder)
+    # 30 mm up: bounded to 5 mm
+    rt = _fixed_offset_runtime(tmp_path / "policy", cfg, [0.0, 0.0, 0.03, 0.0, 0.0], reference_scoop_m=[ref])
     img = np.zeros((48, 48, 3), dtype=np.uint8)
     q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
     rt.reset(seed=0)
@@ -566,14 +568,7 @@ def test_the_reference_waits_for_a_spoon_that_did_not_follow_and_the_step_limit_
     ref = [[0.0, 0.0, z, 0.0, 0.0] for z in (0.10, 0.07, 0.04, 0.02)]
     cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "reference_scoop": True,
                                                   "reference_timing": True, "reference_wait_m": 0.008}})
-    m = _model(cfg)
-    with torch.no_grad():
-        m.bc.act_std.fill_(1e-6)
-        m.bc.act_mean.zero_()
-    folder = tmp_path / "policy"
-    save_policy(folder, m, REP, cfg, ["a"], 9, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=[ref])
-    rt = load_runtime(folder)
+    rt = _fixed_offset_runtime(tmp_path / "policy", cfg, [0.0] * 5, max_steps=9, reference_scoop_m=[ref])
     img = np.zeros((48, 48, 3), dtype=np.uint8)
     q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
     anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=-0.5)
@@ -639,14 +634,9 @@ def test_reference_bins_give_each_food_depth_group_its_own_median_scoop(tmp_path
     with pytest.raises(DataError, match="group 1 of 2 holds no training demo"):
         reference_scoops(flat, 2)
 
-    m = _model(on)
-    with torch.no_grad():
-        m.bc.act_std.fill_(1e-6)
-        m.bc.act_mean.zero_()
     folder = tmp_path / "policy"
-    save_policy(folder, m, REP, on, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
-                reference_scoop_m=[r.tolist() for r in refs], reference_edges_m=edges)
-    rt = load_runtime(folder)
+    rt = _fixed_offset_runtime(folder, on, [0.0] * 5, reference_scoop_m=[r.tolist() for r in refs],
+                               reference_edges_m=edges)
     img = np.zeros((48, 48, 3), dtype=np.uint8)
     q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
     dives = []

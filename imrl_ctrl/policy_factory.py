@@ -210,6 +210,9 @@ class LearnedPolicy:
                         heading_deg=round(float(np.rad2deg(anchor.heading_rad)), 1), ik_holds=self.ik_holds,
                         handle_pitch_max_deg=round(self.handle_pitch_max_deg, 1), stall_holds=self.stall_holds,
                         food_depth_m=round(food_depth_m(anchor), 4))
+            floor = getattr(self.runtime, "floor_clearance_m", None)
+            if floor is not None:  # the learned policy's floor bound this scoop (bc.model.thin_food_submersion_m)
+                info["floor_clearance_m"] = round(float(floor), 4)
             group = getattr(self.runtime, "reference_group", None)
             if group is not None:  # bc.model.reference_scoop: which food-depth group's reference it followed
                 info["reference_group"] = group

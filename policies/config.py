@@ -197,6 +197,23 @@ class BCModelConfig(_Strict):
         "rim's margin [m]; null: only the back's centre (10 mm) and the tip. In a Quickstart scoop near the wall "
         "the centre was 12 mm inside and a corner 2.7 mm, and the safety layer braked the spoon 63 times",
     )
+    thin_food_submersion_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="an anchored policy's run-time floor bound follows the food measured at the anchor: where it is "
+        "thinner than the bound (10 mm) plus this over the estimated floor, the bound comes down so the dish may go "
+        "this far under the measured surface, to thin_food_floor_m at the lowest [m]. A meal's last layers are "
+        "10-15 mm deep, and a constant 10 mm bound holds the drag 0-5 mm under their surface; the demos dive to "
+        "about floor + 8 mm. null: the constant bound",
+    )
+    thin_food_floor_m: float = Field(
+        default=0.007,
+        ge=0.0,
+        le=0.010,
+        description="with thin_food_submersion_m: the lowest the floor bound comes down to over the estimated floor "
+        "[m] (7 mm for every scoop, the lowest constant bound tried, cost 2 of 15 Quickstart scoops to the safety "
+        "layer's brakes at the floor)",
+    )
     reference_bins: int = Field(
         default=1,
         ge=1,
@@ -233,6 +250,8 @@ class BCModelConfig(_Strict):
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
                                    ("back_corner_clearance_m", str(self.back_corner_clearance_m),
                                     self.back_corner_clearance_m is not None),
+                                   ("thin_food_submersion_m", str(self.thin_food_submersion_m),
+                                    self.thin_food_submersion_m is not None),
                                    ("room_scale", "true", self.room_scale),
                                    ("lowest_input", "true", self.lowest_input),
                                    ("reference_scoop", "true", self.reference_scoop),

@@ -14,7 +14,8 @@ anchor plus the mixture's offset; the caller turns it into a joint target by IK
 (``imrl_ctrl.policy_factory``). It takes the tip's current pose as an input too. Three pieces of
 geometry from perception bound what it learned from one bowl: in a bowl smaller than the demos'
 the scoop is scaled down horizontally (``_scale``), the dish's lowest point stays
-``FLOOR_CLEARANCE_M`` above the estimated floor, and below the rim the tip stays
+``FLOOR_CLEARANCE_M`` above the estimated floor (less over thin food with
+``bc.model.thin_food_submersion_m``: ``floor_clearance``), and below the rim the tip stays
 ``WALL_CLEARANCE_M`` inside the estimated wall.
 
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
@@ -160,14 +161,28 @@ def radius_scale(anchor: ScoopAnchor, train_radius_m: float) -> NDArray[np.float
     return np.array([s, s, 1.0, 1.0, 1.0])
 
 
+def floor_clearance(food_depth: float, submersion_m: float | None, lowest_m: float) -> float:
+    """The floor bound of a scoop whose food lies ``food_depth`` over the estimated floor at its anchor
+    (NaN: no food found) [m]: ``FLOOR_CLEARANCE_M``, or with ``submersion_m``
+    (``bc.model.thin_food_submersion_m``) where the food is thinner than that bound plus it, low enough
+    for the dish to go ``submersion_m`` under the surface, never under ``lowest_m``
+    (``bc.model.thin_food_floor_m``)."""
+    if submersion_m is None or not np.isfinite(food_depth):
+        return FLOOR_CLEARANCE_M
+    return float(np.clip(food_depth - submersion_m, min(lowest_m, FLOOR_CLEARANCE_M), FLOOR_CLEARANCE_M))
+
+
 def bound_to_bowl(
-    tip_target: NDArray[np.float64], anchor: ScoopAnchor, corner_clearance_m: float | None = None
+    tip_target: NDArray[np.float64],
+    anchor: ScoopAnchor,
+    corner_clearance_m: float | None = None,
+    floor_clearance_m: float = FLOOR_CLEARANCE_M,
 ) -> NDArray[np.float64]:
     """The tip target (x, y, z, pitch, yaw) kept inside the bowl as perceived (in place, and
-    returned): the dish's lowest point (its back, when tipped up) ``FLOOR_CLEARANCE_M`` over the
-    estimated floor, and the dish inside the estimated wall (``keep_inside_wall``)."""
+    returned): the dish's lowest point (its back, when tipped up) ``floor_clearance_m`` over the
+    estimated floor (``floor_clearance``), and the dish inside the estimated wall (``keep_inside_wall``)."""
     low = min(0.0, DISH_LENGTH_M * float(np.sin(tip_target[3])))
-    tip_target[2] = max(tip_target[2], anchor.floor_z_m + FLOOR_CLEARANCE_M - low)
+    tip_target[2] = max(tip_target[2], anchor.floor_z_m + floor_clearance_m - low)
     keep_inside_wall(tip_target, anchor, corner_clearance_m)
     return tip_target
 
@@ -294,6 +309,7 @@ class BCRuntime:
         self.reference_waits = 0  # policy steps the reference waited for the spoon (``reference_wait_m``)
         self._waiting = 0  # ... in a row, now
         self.tracking_lags_m: list[float] = []  # per step: the measured tip's distance from the last tip target
+        self.floor_clearance_m = FLOOR_CLEARANCE_M  # this scoop's floor bound (``floor_clearance``) [m]
         if seed is not None:
             self._gen.manual_seed(int(seed))
 
@@ -326,6 +342,10 @@ class BCRuntime:
             self._anchor, self.scoop_point_found = measure_anchor(env_rgb, depth, camera, self.segmenter,
                                                                   self.default_anchor)
             self._xy = self._anchor.xy
+            mc = self.bc_cfg.model
+            self.floor_clearance_m = floor_clearance(
+                food_depth_m(self._anchor) if self.scoop_point_found else float("nan"),
+                mc.thin_food_submersion_m, mc.thin_food_floor_m)
         return self._anchor
 
     def act(
@@ -395,7 +415,7 @@ class BCRuntime:
             if ref_step is not None:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
-                                       mc.back_corner_clearance_m)
+                                       mc.back_corner_clearance_m, self.floor_clearance_m)
             self._last_tip_target = tip_target.copy()
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)

@@ -819,6 +819,76 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)
 
 
+def test_the_floor_bound_comes_down_over_thin_food_only_with_the_option() -> None:
+    """floor_clearance: the constant FLOOR_CLEARANCE_M without bc.model.thin_food_submersion_m or
+    where no food was found (NaN); with it, over food thinner than the bound plus the submersion,
+    low enough for the dish to go that far under the surface, never under the lowest; bound_to_bowl
+    holds a level dish's tip at the clearance it is given."""
+    from policies.runtime import FLOOR_CLEARANCE_M, bound_to_bowl, floor_clearance
+    from policies.scene_anchor import ScoopAnchor
+
+    assert round(FLOOR_CLEARANCE_M, 6) == 0.010  # the values below are written for it
+    assert floor_clearance(0.012, None, 0.007) == FLOOR_CLEARANCE_M  # off: constant
+    assert floor_clearance(float("nan"), 0.006, 0.007) == FLOOR_CLEARANCE_M  # no food found: constant
+    assert floor_clearance(0.030, 0.006, 0.007) == FLOOR_CLEARANCE_M  # a full bowl: as before
+    assert floor_clearance(0.016, 0.006, 0.007) == pytest.approx(FLOOR_CLEARANCE_M)  # the edge
+    assert floor_clearance(0.014, 0.006, 0.007) == pytest.approx(0.008)  # 6 mm under a 14 mm surface
+    assert floor_clearance(0.011, 0.006, 0.007) == pytest.approx(0.007)  # held at the lowest
+    assert floor_clearance(0.0, 0.006, 0.0) == pytest.approx(0.0)
+    assert floor_clearance(0.002, 0.006, 0.012) == FLOOR_CLEARANCE_M  # never above the constant
+    anchor = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.017]), rim_gap_m=0.05, xy=(0.5, 0.5), floor_z_m=0.006,
+                         radius_m=0.058, centre_m=np.array([0.15, -0.30]))
+    low = np.array([0.15, -0.30, 0.0, 0.0, 0.0])  # asks for the floor itself, the dish level
+    assert bound_to_bowl(low.copy(), anchor)[2] == pytest.approx(0.006 + FLOOR_CLEARANCE_M)
+    assert bound_to_bowl(low.copy(), anchor, None, 0.007)[2] == pytest.approx(0.006 + 0.007)
+
+
+def test_a_learned_policy_measures_its_floor_bound_once_per_scoop_from_the_food_it_found(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With bc.model.thin_food_submersion_m the runtime sets the scoop's floor bound from the food's
+    depth at the anchor it measured, bounds its tip targets by it and the run's events record it;
+    where no food was found it keeps the constant bound."""
+    import policies.runtime as runtime_mod
+    from policies.runtime import FLOOR_CLEARANCE_M
+    from policies.scene_anchor import ScoopAnchor
+
+    bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "thin_food_submersion_m": 0.006,
+                                                 "thin_food_floor_m": 0.007}})
+    m = _model(bc)
+    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    with torch.no_grad():  # asks for a tip 1 m under the anchor: only the floor bound decides its height
+        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, -1.0, 0.0, 0.0], dtype=torch.float32))
+        m.bc.act_std.fill_(1e-3)
+    folder = tmp_path / "policy"
+    save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
+    policy, _ = make_policy(str(folder), 10.0, 0)
+    assert isinstance(policy, LearnedPolicy)
+    obs = _anchored_obs(q0)
+    thin = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.006 + 0.012]), rim_gap_m=0.05, xy=(0.5, 0.5),
+                       floor_z_m=0.006, radius_m=0.058, centre_m=np.array([0.15, -0.30]))
+    calls: list[int] = []
+
+    def measured(*args: Any, **kwargs: Any) -> tuple[ScoopAnchor, bool]:
+        calls.append(1)
+        return thin, True
+
+    monkeypatch.setattr(runtime_mod, "measure_anchor", measured)
+    policy.reset(seed=0)
+    for t in (1.0, 1.1, 1.2):
+        a = policy.runtime.act(t=t, **policy.runtime_inputs(obs))
+        assert a.tip_target is not None and a.tip_target[2] == pytest.approx(0.006 + 0.007, abs=1e-5)  # 12 mm of food
+    assert len(calls) == 1 and policy.runtime.floor_clearance_m == pytest.approx(0.007)
+    assert policy.plan_info["floor_clearance_m"] == pytest.approx(0.007)
+    monkeypatch.setattr(runtime_mod, "measure_anchor", lambda *a, **k: (thin, False))  # no food: the fallback
+    policy.reset(seed=0)
+    a = policy.runtime.act(t=1.0, **policy.runtime_inputs(obs))
+    assert policy.runtime.floor_clearance_m == FLOOR_CLEARANCE_M
+    assert a.tip_target is not None and a.tip_target[2] == pytest.approx(0.006 + FLOOR_CLEARANCE_M, abs=1e-5)
+    with pytest.raises(ValueError, match=r"thin_food_submersion_m: 0\.006 needs action: anchored"):
+        BCModelConfig.model_validate({"thin_food_submersion_m": 0.006})
+
+
 def _adapter_on(anchor: Any) -> LearnedPolicy:
     """The learned policy's adapter over a stand-in runtime whose only state is this scoop's anchor
     (what the handle bound and the stall rule read)."""

@@ -292,7 +292,9 @@ def markdown_table(cells: list[CellStats], groups: list[GroupStats], policies: S
                 out += [_rate_ci(c.sur, c.sur_ci), _rate_ci(c.sfr, c.sfr_ci), _pct(c.afs, 2)]
             lines.append(_row(out))
         gs = {g.policy: g for g in groups if g.group == group}
-        out = [f"**{GROUP_TITLES[group]} mean**", "", "", str(sum(g.episodes for g in gs.values()))]
+        # each policy's episodes, as the condition rows give them (a joined report's policies share them)
+        counts = "/".join(str(k) for k in dict.fromkeys(gs[p].episodes for p in policies if p in gs))
+        out = [f"**{GROUP_TITLES[group]} mean**", "", "", counts]
         for p in policies:
             g = gs[p]
             out += [_rate_ci(g.sur, g.sur_ci), _rate_ci(g.sfr, g.sfr_ci), _pct(g.afs, 2)]

@@ -206,6 +206,7 @@ def test_markdown_tables() -> None:
     seen_row = lines[2].split(" | ")
     assert seen_row[4:7] == ["50% [15, 85]", "50% [15, 85]", "2.50%"] and seen_row[3] == "4/2"  # Wilson 2 of 4
     assert "**seen mean**" in lines[3] and "**AFS mean**" in lines[5]
+    assert lines[3].split(" | ")[3] == "4/2"  # each policy's episodes, not their sum (a joined report's "240")
     assert "2/0 x 3 scoops" in lines[4] and "7.00%" in lines[4] and lines[4].endswith("| - | - | - |")
     report = markdown_report(cells, group_stats(cells), [("expert", "the expert"), ("bc", "a BC policy")], "hdr")
     assert table in report and "## Details" in report and "a BC policy" in report and "refused" not in report

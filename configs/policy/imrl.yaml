@@ -60,6 +60,10 @@ bc:
     z_dropout: 0.8             # dropout on each frame's z in training: at 0 the policy froze mid-scoop on foods and
                                # bowls no demo holds (0/18 on configs/eval/validation.yaml's, 12/18 at 0.5); 0.8 and no
                                # absolute inputs were chosen on that config (README: the learned policy)
+    thin_food_submersion_m: 0.006  # run time only: over food thinner than the 10 mm floor bound + 6 mm the bound
+    thin_food_floor_m: 0.007       # comes down to let the dish 6 mm under the surface, to 7 mm at the lowest (the
+                                   # small validation bowl's thin layers: 8 of its 30 scoops gained on seeds 1 and 2,
+                                   # no one-scoop episode lost; README: the floor bound)
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

@@ -113,7 +113,7 @@ def write_trajectory_plot(
             unique = dict(zip(names, handles, strict=True))
             if unique:
                 ax.legend(unique.values(), unique.keys(), fontsize=6, loc="lower left")
-    sep = "\n" if n_cols == 1 else " "  # one policy's figure is too narrow for the legend on one line
+    sep = "\n" if n_cols == 1 else " "  # a one-policy figure is too narrow for the subtitle on one line
     fig.suptitle(f"{title}\nspoon-tip paths from above (measured joints);{sep}solid: below the rim, dashed: inner wall")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

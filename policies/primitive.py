@@ -11,9 +11,10 @@ median. No learned representation, no temporal context, nothing food-specific.
 
 At run time (``PrimitiveRuntime``) the primitive is placed on the anchor measured once per scoop,
 scaled to a smaller bowl and kept inside the bowl exactly as the anchored policy is
-(``policies.runtime.radius_scale``, ``bound_to_bowl``), and ``imrl_ctrl.policy_factory`` turns its
-tip poses into joint targets with the same handle bound and IK. So the comparison with IMRL isolates
-what the learned, closed-loop part adds.
+(``policies.runtime.radius_scale``, ``bound_to_bowl``, and the floor bound over thin food,
+``floor_clearance``, when the config it was fitted with sets ``bc.model.thin_food_submersion_m``),
+and ``imrl_ctrl.policy_factory`` turns its tip poses into joint targets with the same handle bound
+and IK. So the comparison with IMRL isolates what the learned, closed-loop part adds.
 
 A primitive is a folder with one ``checkpoint.json`` (no tensors): ``imrl-train --stage vis``.
 """
@@ -21,7 +22,7 @@ A primitive is a folder with one ``checkpoint.json`` (no tensors): ``imrl-train 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +31,21 @@ from numpy.typing import NDArray
 
 from policies.bc import ANCHORED, TIP_DIM, action_from_target, target_from_action
 from policies.checkpoint import CheckpointError
-from policies.runtime import RuntimeAction, bound_to_bowl, default_anchor, measure_anchor, radius_scale
-from policies.scene_anchor import ScoopAnchor, scoop_anchor
+from policies.config import BCModelConfig
+from policies.runtime import (
+    FLOOR_CLEARANCE_M,
+    RuntimeAction,
+    bound_to_bowl,
+    default_anchor,
+    floor_clearance,
+    measure_anchor,
+    radius_scale,
+)
+from policies.scene_anchor import ScoopAnchor, food_depth_m, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
+#: bc.model.thin_food_floor_m's default: a primitive written before the option reads as the constant bound
+_THIN_FOOD_FLOOR_M = float(BCModelConfig.model_fields["thin_food_floor_m"].default)
 #: the ``kind`` of a primitive's checkpoint.json
 PRIMITIVE_KIND = "vis-primitive"
 PRIMITIVE_FORMAT = 1
@@ -73,7 +85,9 @@ class Primitive:
     the heading with ``heading``), the median over ``demos``; anchor_z, heading: the anchor's frame
     (``bc.model``'s options of the same names); train_radius_m: the demos' mean bowl radius as the
     camera measured it; default_anchor_m (3,), default_level_m: the demos' mean reference and level,
-    used where no food is found; default_xy: their mean image-space scoop point."""
+    used where no food is found; default_xy: their mean image-space scoop point;
+    thin_food_submersion_m, thin_food_floor_m: the run-time floor bound over thin food, as
+    ``bc.model``'s options of the same names (None: the constant bound)."""
 
     offsets: NDArray[np.float64]
     anchor_z: str
@@ -83,6 +97,8 @@ class Primitive:
     default_level_m: float
     default_xy: tuple[float, float]
     demos: tuple[str, ...]
+    thin_food_submersion_m: float | None = None
+    thin_food_floor_m: float = field(default=_THIN_FOOD_FLOOR_M)
 
     def config_doc(self) -> dict[str, Any]:
         return {
@@ -97,6 +113,8 @@ class Primitive:
             "default_scoop_xy": list(self.default_xy),
             "max_steps": int(self.offsets.shape[0]),
             "demos": {"train": list(self.demos)},
+            "thin_food_submersion_m": self.thin_food_submersion_m,
+            "thin_food_floor_m": self.thin_food_floor_m,
         }
 
     def save(self, folder: str | Path, meta: dict[str, Any] | None = None) -> Path:
@@ -120,9 +138,12 @@ class Primitive:
             if not shape_ok or not np.isfinite(offsets).all():
                 raise CheckpointError(f"{path}: offsets must be (L >= 2, {TIP_DIM}) finite numbers")
             a, xy = cfg["default_anchor_m"], cfg["default_scoop_xy"]
+            sub = cfg.get("thin_food_submersion_m")
             return Primitive(offsets, str(cfg["anchor_z"]), bool(cfg["anchor_heading"]), float(cfg["train_radius_m"]),
                              (float(a[0]), float(a[1]), float(a[2])), float(cfg["default_level_m"]),
-                             (float(xy[0]), float(xy[1])), tuple(cfg["demos"]["train"]))
+                             (float(xy[0]), float(xy[1])), tuple(cfg["demos"]["train"]),
+                             None if sub is None else float(sub),
+                             float(cfg.get("thin_food_floor_m", _THIN_FOOD_FLOOR_M)))
         except (OSError, json.JSONDecodeError) as err:
             raise CheckpointError(f"{path}: cannot read a primitive ({err})") from None
         except (KeyError, TypeError, IndexError) as err:
@@ -196,6 +217,7 @@ class PrimitiveRuntime:
         self._anchor: ScoopAnchor | None = None
         self.scoop_point_found: bool | None = None
         self._step = 0
+        self.floor_clearance_m = FLOOR_CLEARANCE_M  # this scoop's floor bound (``floor_clearance``) [m]
 
     @property
     def anchor(self) -> ScoopAnchor | None:
@@ -217,10 +239,14 @@ class PrimitiveRuntime:
         if self._anchor is None:
             self._anchor, self.scoop_point_found = measure_anchor(env_rgb, env_depth, env_camera, self.segmenter,
                                                                   self.default_anchor)
+            self.floor_clearance_m = floor_clearance(
+                food_depth_m(self._anchor) if self.scoop_point_found else float("nan"),
+                self.primitive.thin_food_submersion_m, self.primitive.thin_food_floor_m)
         p = self.primitive
         ref, _ = anchor_ref(self._anchor, p.anchor_z, p.heading)
         offset = p.offsets[min(self._step, self.max_steps - 1)] * radius_scale(self._anchor, p.train_radius_m)
-        tip_target = bound_to_bowl(target_from_action(offset, ref, ANCHORED), self._anchor)
+        tip_target = bound_to_bowl(target_from_action(offset, ref, ANCHORED), self._anchor, None,
+                                   self.floor_clearance_m)
         self._step += 1
         done = self._step >= self.max_steps
         return RuntimeAction(q_target=None, progress=min(1.0, self._step / self.max_steps), done=done,

@@ -20,6 +20,7 @@ representation config ``--set losses.triplet.enabled=false``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import shutil
@@ -208,6 +209,9 @@ def _fit_vis(cfg: Any, out: Path) -> Path:
     with DemoFile(cfg.data.demos) as f:
         names = demo_names(f, cfg.data.train_filter, cfg.data.success_only)
     prim = fit_primitive(cfg.data.demos, names, anchor_z=cfg.model.anchor_z, heading=cfg.model.anchor_heading)
+    # the same run-time floor bound as the anchored policy of this config (the comparison's bowl bounds)
+    prim = dataclasses.replace(prim, thin_food_submersion_m=cfg.model.thin_food_submersion_m,
+                               thin_food_floor_m=cfg.model.thin_food_floor_m)
     policy = out / "policy"
     prim.save(policy, meta={"demos_file": str(cfg.data.demos), "created": datetime.datetime.now().isoformat()})
     print(f"Vis primitive: {prim.offsets.shape[0]} steps, the median of {len(prim.demos)} of {len(names)} demos; "

@@ -59,7 +59,8 @@ def test_bc_stage_alone_trains_on_an_existing_representation(smoke_policy: Path,
     argv = ["--stage", "bc", "--out", str(tmp_path / "bc"), "--set", f"bc.representation_checkpoint={rep}",
             "--set", f"bc.data.demos={demos}", "--set", "bc.data.success_only=false", "--set", "bc.optim.epochs=2",
             "--set", "bc.model.action=delta", "--set", "bc.model.absolute_inputs=true",
-            "--set", "bc.model.anchor_heading=false", "--set", "bc.storage=fp32"]
+            "--set", "bc.model.anchor_heading=false", "--set", "bc.model.thin_food_submersion_m=null",
+            "--set", "bc.storage=fp32"]
     assert train_main(argv) == 0
     doc = json.loads((tmp_path / "bc" / "policy" / "checkpoint.json").read_text())
     assert doc["config"]["bc"]["model"]["action"] == "delta" and doc["meta"]["representation"] == str(rep)

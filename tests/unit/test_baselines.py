@@ -99,6 +99,32 @@ def test_the_primitive_is_replayed_step_by_step_on_the_anchor_then_says_done(mon
     assert len(calls) == 2
 
 
+def test_the_primitive_keeps_the_anchored_policys_floor_bound_over_thin_food(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Fitted with bc.model.thin_food_submersion_m, the primitive's floor bound follows the food as the
+    anchored policy's does (floor_clearance): over 12 mm of food the dish may go to 7 mm over the
+    floor, without the option it stays at 10 mm; the option round-trips through checkpoint.json, and
+    a primitive written before it reads as the constant bound."""
+    import dataclasses
+
+    deep = np.array([[0.0, 0.0, -0.05, 0.0, 0.0], [0.0, 0.0, -0.05, 0.0, 0.0]])  # 5 cm under the surface
+    thin = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.006 + 0.012]), rim_gap_m=0.05, xy=(0.5, 0.5), floor_z_m=0.006,
+                       radius_m=0.06, centre_m=np.array([0.15, -0.30]), heading_rad=0.0)
+    rt, _ = _runtime(monkeypatch, _primitive(deep), thin)
+    assert _act(rt, 0).tip_target[2] == pytest.approx(0.006 + FLOOR_CLEARANCE_M)
+    following = dataclasses.replace(_primitive(deep), thin_food_submersion_m=0.006, thin_food_floor_m=0.007)
+    rt, _ = _runtime(monkeypatch, following, thin)
+    assert _act(rt, 0).tip_target[2] == pytest.approx(0.006 + 0.007) and rt.floor_clearance_m == pytest.approx(0.007)
+    following.save(tmp_path / "vis")
+    back = Primitive.load(tmp_path / "vis")
+    assert back.thin_food_submersion_m == 0.006 and back.thin_food_floor_m == 0.007
+    doc = json.loads((tmp_path / "vis" / "checkpoint.json").read_text())
+    del doc["config"]["thin_food_submersion_m"], doc["config"]["thin_food_floor_m"]
+    (tmp_path / "vis" / "checkpoint.json").write_text(json.dumps(doc))
+    assert Primitive.load(tmp_path / "vis").thin_food_submersion_m is None
+
+
 def test_in_a_smaller_bowl_the_primitive_is_scaled_down_horizontally(monkeypatch: pytest.MonkeyPatch) -> None:
     offsets = np.array([[0.0, 0.0, 0.02, 0.0, 0.0], [0.03, 0.0, 0.02, 0.0, 0.0]])
     small = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.03]), rim_gap_m=0.04, xy=(0.5, 0.5), floor_z_m=0.006,

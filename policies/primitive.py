@@ -22,7 +22,7 @@ A primitive is a folder with one ``checkpoint.json`` (no tensors): ``imrl-train 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -98,7 +98,7 @@ class Primitive:
     default_xy: tuple[float, float]
     demos: tuple[str, ...]
     thin_food_submersion_m: float | None = None
-    thin_food_floor_m: float = field(default=_THIN_FOOD_FLOOR_M)
+    thin_food_floor_m: float = _THIN_FOOD_FLOOR_M
 
     def config_doc(self) -> dict[str, Any]:
         return {

@@ -458,18 +458,25 @@ def test_the_lowest_input_remembers_the_dive_in_training_and_at_run_time(tmp_pat
     np.testing.assert_allclose(seen, [0.12, 0.02, 0.02, 0.09], atol=1e-6)  # a new scoop forgets the old dive
 
 
-def _fixed_offset_runtime(
+def _save_fixed_offset(
     folder: Path, cfg: BCTrainConfig, offset: list[float], max_steps: int = 20, **reference: Any
-) -> Any:
+) -> Path:
     """An anchored policy whose mixture always answers ``offset`` (5,), saved to ``folder`` with
-    ``reference`` (save_policy's reference_scoop_m, reference_edges_m) and loaded."""
+    ``reference`` (save_policy's reference_scoop_m, reference_edges_m)."""
     m = _model(cfg)
     with torch.no_grad():
         m.bc.act_std.fill_(1e-6)
         m.bc.act_mean.copy_(torch.tensor(offset))
     save_policy(folder, m, REP, cfg, ["a"], max_steps, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0],
                 **reference)
-    return load_runtime(folder)
+    return folder
+
+
+def _fixed_offset_runtime(
+    folder: Path, cfg: BCTrainConfig, offset: list[float], max_steps: int = 20, **reference: Any
+) -> Any:
+    """``_save_fixed_offset``'s policy, loaded."""
+    return load_runtime(_save_fixed_offset(folder, cfg, offset, max_steps, **reference))
 
 
 def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corrections(tmp_path: Path) -> None:
@@ -855,16 +862,11 @@ def test_a_learned_policy_measures_its_floor_bound_once_per_scoop_from_the_food_
 
     bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "thin_food_submersion_m": 0.006,
                                                  "thin_food_floor_m": 0.007}})
-    m = _model(bc)
-    q0 = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
-    with torch.no_grad():  # asks for a tip 1 m under the anchor: only the floor bound decides its height
-        m.bc.act_mean.copy_(torch.tensor([0.0, 0.0, -1.0, 0.0, 0.0], dtype=torch.float32))
-        m.bc.act_std.fill_(1e-3)
-    folder = tmp_path / "policy"
-    save_policy(folder, m, REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.0])
+    # asks for a tip 1 m under the anchor: only the floor bound decides its height
+    folder = _save_fixed_offset(tmp_path / "policy", bc, [0.0, 0.0, -1.0, 0.0, 0.0])
     policy, _ = make_policy(str(folder), 10.0, 0)
     assert isinstance(policy, LearnedPolicy)
-    obs = _anchored_obs(q0)
+    obs = _anchored_obs(np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5]))
     thin = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.006 + 0.012]), rim_gap_m=0.05, xy=(0.5, 0.5),
                        floor_z_m=0.006, radius_m=0.058, centre_m=np.array([0.15, -0.30]))
     calls: list[int] = []

@@ -213,6 +213,9 @@ class LearnedPolicy:
             floor = getattr(self.runtime, "floor_clearance_m", None)
             if floor is not None:  # the learned policy's floor bound this scoop (bc.model.thin_food_submersion_m)
                 info["floor_clearance_m"] = round(float(floor), 4)
+            if getattr(self.runtime, "fallback_scoop", None) is not None:  # bc.model.fallback_scoop
+                info["fallback"] = self.runtime.fallback  # None: the network's own scoop
+                info["fallback_join"] = self.runtime.fallback_join
             group = getattr(self.runtime, "reference_group", None)
             if group is not None:  # bc.model.reference_scoop: which food-depth group's reference it followed
                 info["reference_group"] = group

@@ -455,6 +455,7 @@ def save_policy(
     train_room_m: float = 0.0,
     reference_scoop_m: list[list[list[float]]] | None = None,
     reference_edges_m: list[float] | None = None,
+    fallback_scoop_m: list[list[float]] | None = None,
 ) -> dict[str, Any]:
     """Write a deployable policy folder (``policies.runtime.load_runtime`` reads it); returns its config.
     ``default_xy``, ``default_anchor_m`` (3,, the anchor's reference) and ``default_level_m``: what the
@@ -462,7 +463,8 @@ def save_policy(
     radius as the camera measured it (an anchored policy scales its scoop down to a smaller bowl);
     ``train_room_m``: the demos' median room ahead of the anchor (``bc.model.room_scale``);
     ``reference_scoop_m``: the reference scoops, one (L_g, 5) per food-depth group
-    (``bc.model.reference_scoop``, ``reference_bins``), and ``reference_edges_m`` the groups' edges."""
+    (``bc.model.reference_scoop``, ``reference_bins``), and ``reference_edges_m`` the groups' edges;
+    ``fallback_scoop_m`` (L, 5): the demos' median scoop the runtime falls back on (``bc.model.fallback_scoop``)."""
     config_doc = {
         "kind": POLICY_KIND,
         "representation": rep_cfg.model_dump(mode="json"),
@@ -483,6 +485,8 @@ def save_policy(
         else:
             config_doc["reference_scoops_m"] = tables
             config_doc["reference_edges_m"] = [float(e) for e in reference_edges_m or []]
+    if fallback_scoop_m is not None:
+        config_doc["fallback_scoop_m"] = [[float(v) for v in row] for row in fallback_scoop_m]
     model.eval()
     save_checkpoint(folder, model, config_doc, meta, dtype=torch.float16 if cfg.storage == "fp16" else None)
     return config_doc
@@ -598,7 +602,8 @@ def train_bc(
                              train_radius_m=defaults.radius, train_room_m=train_room,
                              reference_scoop_m=None if train.reference is None else [r.tolist()
                                                                                      for r in train.reference],
-                             reference_edges_m=train.reference_edges)
+                             reference_edges_m=train.reference_edges,
+                             fallback_scoop_m=reference_scoop(train).tolist() if cfg.model.fallback_scoop else None)
     write_csv(out / "metrics.csv", history)
     (out / "summary.json").write_text(json.dumps({"final": final, "seconds": seconds, "history": history,
                                                   "policy": str(policy_dir), "config": config_doc}, indent=2))

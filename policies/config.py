@@ -222,6 +222,23 @@ class BCModelConfig(_Strict):
         "its own median scoop; a scoop's reference is its group's, by the depth the camera measures (a nearly "
         "empty bowl's scoop dives less below the surface than a full one's). 1: one median scoop",
     )
+    fallback_scoop: bool = Field(
+        default=False,
+        description="an anchored policy's checkpoint also holds the training demos' median scoop in the anchor's "
+        "frame (the reference, what the Vis baseline replays), and at run time the policy follows it for the rest of "
+        "a scoop that the network would end without a scoop: where, before the spoon has been below the estimated "
+        "rim, the network turns back up (its target 5 mm over the lowest tip so far) or says done. It joins the "
+        "reference where the reference passes the spoon's height. A scoop the network makes is never changed: the "
+        "network's hover over a bowl and food it was not trained on (an orange soup in the small orange bowl) "
+        "scoops nothing",
+    )
+    fallback_stall_steps: int | None = Field(
+        default=None,
+        ge=1,
+        description="with fallback_scoop: also where the spoon has stood still (under 1 mm a policy step) below the "
+        "rim for this many policy steps in a row: the reference from its pose nearest the spoon after its dive "
+        "(the demos never hold the spoon still at the bottom). null: not on a stall",
+    )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")
     max_steps_factor: float = Field(
@@ -246,6 +263,9 @@ class BCModelConfig(_Strict):
             if on and not self.reference_scoop:
                 raise ValueError(f"{key} needs reference_scoop: true (it bounds or times the offset from the "
                                  "reference scoop)")
+        if self.fallback_stall_steps is not None and not self.fallback_scoop:
+            raise ValueError("fallback_stall_steps needs fallback_scoop: true (it says when to follow the fallback "
+                             "scoop)")
         if self.action != "anchored":  # the options of the anchor's frame: (key, its value as written, needs one)
             for key, shown, on in (("anchor_heading", "true", self.anchor_heading),
                                    ("back_corner_clearance_m", str(self.back_corner_clearance_m),
@@ -255,6 +275,7 @@ class BCModelConfig(_Strict):
                                    ("room_scale", "true", self.room_scale),
                                    ("lowest_input", "true", self.lowest_input),
                                    ("reference_scoop", "true", self.reference_scoop),
+                                   ("fallback_scoop", "true", self.fallback_scoop),
                                    ("anchor_z", self.anchor_z, self.anchor_z != "surface")):
                 if on:
                     raise ValueError(f"{key}: {shown} needs action: anchored (a {self.action!r} policy has no anchor)")

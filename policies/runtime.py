@@ -58,6 +58,11 @@ REFERENCE_WAIT_MAX_STEPS = 5
 #: demonstrations' lowest planned tip is floor + 7-8 mm, and the arm settles a few mm under its
 #: target when the layer brakes it there (its 2.5 mm margin then stops every scoop) [m]
 FLOOR_CLEARANCE_M = 0.010
+#: bc.model.fallback_scoop: before the spoon has been below the rim, a target this far over the lowest
+#: tip of the scoop is the network turning back without a scoop [m]
+FALLBACK_RISE_M = 0.005
+#: bc.model.fallback_stall_steps: a policy step in which the measured tip moved less than this is a still one [m]
+STILL_STEP_M = 0.001
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
 #: and a little [m]
 WALL_CLEARANCE_M = 0.02
@@ -285,6 +290,15 @@ class BCRuntime:
                                       "holds no reference_scoop_m (or reference_scoops_m with one more table than "
                                       "reference_edges_m): retrain it")
             self.references = [np.asarray(t, dtype=np.float64).reshape(-1, TIP_DIM) for t in tables]
+        #: bc.model.fallback_scoop: the demos' median scoop (L, 5) in the anchor's frame, as the mixture's actions
+        self.fallback_scoop: NDArray[np.float64] | None = None
+        if self.bc_cfg.model.fallback_scoop:
+            table = np.asarray(cfg.get("fallback_scoop_m", []), dtype=np.float64)
+            if table.ndim != 2 or table.shape[0] < 2 or table.shape[1] != TIP_DIM or not np.isfinite(table).all():
+                raise CheckpointError("this policy has bc.model.fallback_scoop but its checkpoint holds no "
+                                      "fallback_scoop_m (L >= 2 tip poses of 5 numbers): retrain it, or set "
+                                      "bc.model.fallback_scoop: false in its checkpoint.json")
+            self.fallback_scoop = table
         self.default_anchor = default_anchor(cfg, self.anchor_z, self.default_xy)
         self.sample = sample
         self.segmenter: Segmenter = segmenter or ClassicalSegmenter()
@@ -310,6 +324,11 @@ class BCRuntime:
         self._waiting = 0  # ... in a row, now
         self.tracking_lags_m: list[float] = []  # per step: the measured tip's distance from the last tip target
         self.floor_clearance_m = FLOOR_CLEARANCE_M  # this scoop's floor bound (``floor_clearance``) [m]
+        self.fallback: str | None = None  # bc.model.fallback_scoop: why this scoop follows it ("hover", "stall")
+        self.fallback_join: int | None = None  # ... from which of its steps
+        self._fb_i = 0  # the fallback scoop's next step
+        self._still = 0  # policy steps in a row the tip stood still below the rim
+        self._prev_tip: NDArray[np.float64] | None = None
         if seed is not None:
             self._gen.manual_seed(int(seed))
 
@@ -374,11 +393,14 @@ class BCRuntime:
             point, level = anchor.reference(self.anchor_z)
             ref = np.array([*point, 0.0, anchor.heading_rad if self.heading else 0.0])
             scale = self._scale(anchor)
+            self._low = min(self._low, float(tip_a[2]))
+            if self.fallback is not None:  # the rest of this scoop is the fallback scoop's: no network
+                self._step += 1
+                return self._fallback_action(anchor, ref, scale)
             self._tip.append(action_from_target(tip_a, ref, ANCHORED) / scale)
             tips = [self._tip[0]] * (self.k - len(self._tip)) + list(self._tip)
             inputs = [*np.concatenate(tips), level]
             if self.lowest_input:
-                self._low = min(self._low, float(tip_a[2]))
                 inputs.append(self._low - float(point[2]))
             ref_step = None  # bc.model.reference_scoop: the reference scoop's pose at this step (its last after)
             if self.references is not None:
@@ -416,12 +438,63 @@ class BCRuntime:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
             tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
                                        mc.back_corner_clearance_m, self.floor_clearance_m)
+            if self.fallback_scoop is not None and self._falls_back(tip_a, tip_target, done, anchor, ref, scale):
+                return self._fallback_action(anchor, ref, scale)
             self._last_tip_target = tip_target.copy()
             return RuntimeAction(q_target=None, progress=progress, done=done, step=self._step, tip_target=tip_target)
         target = target_from_action(a, q, self.bc_cfg.model.action)
         return RuntimeAction(q_target=target, progress=progress, done=done, step=self._step)
 
 
+
+    def _falls_back(
+        self,
+        tip: NDArray[np.float64],
+        tip_target: NDArray[np.float64],
+        done: bool,
+        anchor: ScoopAnchor,
+        ref: NDArray[np.float64],
+        scale: NDArray[np.float64],
+    ) -> bool:
+        """``bc.model.fallback_scoop``: whether this step hands the scoop to the fallback scoop, and
+        from which of its steps (``fallback``, ``fallback_join``). "hover": the spoon has not been
+        below the rim yet and the network turns back up or says done; it joins the fallback where
+        that passes the spoon's height. "stall" (``fallback_stall_steps``): the spoon stood still below
+        the rim that many steps; it joins at the fallback's pose nearest the spoon after its dive."""
+        assert self.fallback_scoop is not None
+        rim = anchor.rim_z_m
+        moved = np.inf if self._prev_tip is None else float(np.linalg.norm(tip[:3] - self._prev_tip[:3]))
+        self._prev_tip = tip.copy()
+        self._still = self._still + 1 if moved < STILL_STEP_M and tip[2] < rim else 0
+        poses = target_from_action(self.fallback_scoop * scale, ref, ANCHORED)
+        if self._low > rim and (done or tip_target[2] > self._low + FALLBACK_RISE_M):
+            below = np.flatnonzero(poses[:, 2] <= tip[2])
+            self.fallback, self.fallback_join = "hover", int(below[0]) if below.size else 0
+        elif (n := self.bc_cfg.model.fallback_stall_steps) is not None and self._still >= n:
+            z = poses[:, 2]
+            dive = int(np.flatnonzero(z <= z.min() + FALLBACK_RISE_M)[0])
+            near = np.linalg.norm(poses[dive:, :3] - tip[:3], axis=1)
+            self.fallback, self.fallback_join = "stall", dive + int(np.argmin(near))
+        else:
+            return False
+        self._fb_i = self.fallback_join
+        return True
+
+    def _fallback_action(
+        self, anchor: ScoopAnchor, ref: NDArray[np.float64], scale: NDArray[np.float64]
+    ) -> RuntimeAction:
+        """The fallback scoop's next pose on this scoop's anchor, bounded as the network's are; done
+        after its last."""
+        assert self.fallback_scoop is not None
+        n = len(self.fallback_scoop)
+        a = self.fallback_scoop[min(self._fb_i, n - 1)]
+        mc = self.bc_cfg.model
+        tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
+                                   mc.back_corner_clearance_m, self.floor_clearance_m)
+        self._fb_i += 1
+        self._last_tip_target = tip_target.copy()
+        return RuntimeAction(q_target=None, progress=min(1.0, self._fb_i / n), done=self._fb_i >= n,
+                             step=self._step, tip_target=tip_target)
 
     def _reference_step(self, tip: NDArray[np.float64]) -> int:
         """The reference's step for this policy step: the next one, unless ``reference_wait_m`` is set

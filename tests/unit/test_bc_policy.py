@@ -531,6 +531,71 @@ def test_the_reference_scoop_is_the_demos_median_and_the_mixture_learns_the_corr
         load_runtime(folder)
 
 
+def test_the_fallback_scoop_takes_over_only_a_scoop_the_network_would_end_without_one(tmp_path: Path) -> None:
+    """fallback_scoop: a scoop whose spoon has been below the rim stays the network's (done included);
+    where it has not, the network turning back up (5 mm over the lowest tip) or saying done hands the
+    rest of the scoop to the fallback scoop, joined where it passes the spoon's height and done after
+    its last step; fallback_stall_steps also hands over a spoon held still below the rim, joined at the
+    fallback's pose nearest it after its dive. The events say which; the options and the checkpoint
+    are checked."""
+    from policies.scene_anchor import ScoopAnchor
+
+    fb = [[0.0, 0.0, 0.12, 0.0, 0.0], [0.0, 0.0, 0.06, 0.0, 0.0], [0.0, 0.0, -0.01, 0.0, 0.0],
+          [0.02, 0.0, -0.01, 0.0, 0.0], [0.03, 0.0, 0.10, 0.0, 0.0]]
+    img = np.zeros((48, 48, 3), dtype=np.uint8)
+    q = np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5])
+    anchor = ScoopAnchor(point_m=np.array([0.15, -0.3, 0.03]), rim_gap_m=0.03, xy=(0.5, 0.5), floor_z_m=-0.5)
+
+    def run(rt: Any, heights: list[float]) -> list[Any]:
+        rt.reset(seed=0)
+        rt._anchor = anchor  # the rim at 0.06 m, no wall or floor bound
+        return [rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, z, 0.0, 0.0])) for i, z in enumerate(heights)]
+
+    cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "fallback_scoop": True}})
+    # the network always asks for the anchor + 100 mm (0.13 m), over the rim
+    folder = _save_fixed_offset(tmp_path / "policy", cfg, [0.0, 0.0, 0.10, 0.0, 0.0], 4, fallback_scoop_m=fb)
+    policy, _ = make_policy(str(folder), 10.0, 0)
+    assert isinstance(policy, LearnedPolicy)
+    rt = policy.runtime
+    acts = run(rt, [0.20, 0.15, 0.05, 0.04])  # the spoon went below the rim: the network's, to its done
+    assert rt.fallback is None and policy.plan_info["fallback"] is None
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13] * 4, atol=1e-4)
+    assert [a.done for a in acts] == [False, False, False, True]
+
+    acts = run(rt, [0.20, 0.12, 0.11, 0.10, 0.09])  # turns back up at 0.12: 0.13 > 0.12 + 0.005
+    assert rt.fallback == "hover" and rt.fallback_join == 1  # the fallback's first pose under 0.12 (0.09)
+    assert policy.plan_info["fallback"] == "hover" and policy.plan_info["fallback_join"] == 1
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13, 0.09, 0.02, 0.02, 0.13], atol=1e-4)
+    np.testing.assert_allclose(acts[3].tip_target[0], 0.17, atol=1e-4)
+    assert [a.done for a in acts] == [False, False, False, False, True]
+
+    acts = run(rt, [0.20] * 5)  # never under its target, then done at max_steps: from the fallback's start
+    assert rt.fallback == "hover" and rt.fallback_join == 0
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13, 0.13, 0.13, 0.15, 0.09], atol=1e-4)
+    assert not any(a.done for a in acts)
+
+    stall = BCTrainConfig.model_validate({"model": {"action": "anchored", "fallback_scoop": True,
+                                                    "fallback_stall_steps": 2}})
+    rt = _fixed_offset_runtime(tmp_path / "stall", stall, [0.0, 0.0, -0.02, 0.0, 0.0], 20, fallback_scoop_m=fb)
+    acts = run(rt, [0.05, 0.05 + 0.0005, 0.05, 0.05])  # still for 2 steps under the rim, on the 3rd act
+    assert rt.fallback == "stall" and rt.fallback_join == 2  # the dive's first pose, the nearest after it
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.01, 0.01, 0.02, 0.02], atol=1e-4)
+    np.testing.assert_allclose(acts[3].tip_target[0], 0.17, atol=1e-4)
+    acts = run(rt, [0.05, 0.04, 0.03, 0.02])  # moving: the network's
+    assert rt.fallback is None
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.01] * 4, atol=1e-4)
+
+    with pytest.raises(ValueError, match="fallback_stall_steps needs fallback_scoop"):
+        BCModelConfig.model_validate({"action": "anchored", "fallback_stall_steps": 3})
+    with pytest.raises(ValueError, match="fallback_scoop: true needs action: anchored"):
+        BCModelConfig.model_validate({"fallback_scoop": True})
+    doc = json.loads((folder / "checkpoint.json").read_text())
+    del doc["config"]["fallback_scoop_m"]
+    (folder / "checkpoint.json").write_text(json.dumps(doc))
+    with pytest.raises(CheckpointError, match="fallback_scoop_m"):
+        load_runtime(folder)
+
+
 def test_a_bounded_residual_stays_within_its_bound_of_the_reference_and_ends_with_it(tmp_path: Path) -> None:
     """residual_bound_m/_rad clip the network's offset from the reference scoop per dimension (0:
     the reference replayed); reference_timing ends the scoop with the reference's last step, whatever

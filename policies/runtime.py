@@ -61,8 +61,10 @@ FLOOR_CLEARANCE_M = 0.010
 #: bc.model.fallback_scoop: before the spoon has been below the rim, a target this far over the lowest
 #: tip of the scoop is the network turning back without a scoop [m]
 FALLBACK_RISE_M = 0.005
-#: bc.model.fallback_stall_steps: a policy step in which the measured tip moved less than this is a still one [m]
+#: bc.model.fallback_stall_steps: a policy step in which the measured tip moved less than this, this far
+#: or farther from the last tip target, is a stalled one: the spoon is held short of where it is asked [m]
 STILL_STEP_M = 0.001
+STALL_LAG_M = 0.005
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
 #: and a little [m]
 WALL_CLEARANCE_M = 0.02
@@ -327,7 +329,7 @@ class BCRuntime:
         self.fallback: str | None = None  # bc.model.fallback_scoop: why this scoop follows it ("hover", "stall")
         self.fallback_join: int | None = None  # ... from which of its steps
         self._fb_i = 0  # the fallback scoop's next step
-        self._still = 0  # policy steps in a row the tip stood still below the rim
+        self._still = 0  # policy steps in a row the tip stood still below the rim, short of its target
         self._prev_tip: NDArray[np.float64] | None = None
         if seed is not None:
             self._gen.manual_seed(int(seed))
@@ -460,12 +462,16 @@ class BCRuntime:
         from which of its steps (``fallback``, ``fallback_join``). "hover": the spoon has not been
         below the rim yet and the network turns back up or says done; it joins the fallback where
         that passes the spoon's height. "stall" (``fallback_stall_steps``): the spoon stood still below
-        the rim that many steps; it joins at the fallback's pose nearest the spoon after its dive."""
+        the rim that many steps, each time short of the last target by ``STALL_LAG_M`` or more (held
+        there: by the safety layer, a bound, the food; a spoon that reached its target and waits is
+        the network's choice); it joins at the fallback's pose nearest the spoon after its dive."""
         assert self.fallback_scoop is not None
         rim = anchor.rim_z_m
         moved = np.inf if self._prev_tip is None else float(np.linalg.norm(tip[:3] - self._prev_tip[:3]))
+        lag = 0.0 if self._last_tip_target is None else float(np.linalg.norm(tip[:3] - self._last_tip_target[:3]))
         self._prev_tip = tip.copy()
-        self._still = self._still + 1 if moved < STILL_STEP_M and tip[2] < rim else 0
+        stalled = moved < STILL_STEP_M and lag >= STALL_LAG_M and tip[2] < rim
+        self._still = self._still + 1 if stalled else 0
         poses = target_from_action(self.fallback_scoop * scale, ref, ANCHORED)
         if self._low > rim and (done or tip_target[2] > self._low + FALLBACK_RISE_M):
             below = np.flatnonzero(poses[:, 2] <= tip[2])

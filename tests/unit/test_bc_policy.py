@@ -535,8 +535,9 @@ def test_the_fallback_scoop_takes_over_only_a_scoop_the_network_would_end_withou
     """fallback_scoop: a scoop whose spoon has been below the rim stays the network's (done included);
     where it has not, the network turning back up (5 mm over the lowest tip) or saying done hands the
     rest of the scoop to the fallback scoop, joined where it passes the spoon's height and done after
-    its last step; fallback_stall_steps also hands over a spoon held still below the rim, joined at the
-    fallback's pose nearest it after its dive. The events say which; the options and the checkpoint
+    its last step; fallback_stall_steps also hands over a spoon held still below the rim short of its
+    target (not one that waits where it is asked to be), joined at the fallback's pose nearest it after
+    its dive. The events say which; the options and the checkpoint
     are checked."""
     from policies.scene_anchor import ScoopAnchor
 
@@ -577,13 +578,17 @@ def test_the_fallback_scoop_takes_over_only_a_scoop_the_network_would_end_withou
     stall = BCTrainConfig.model_validate({"model": {"action": "anchored", "fallback_scoop": True,
                                                     "fallback_stall_steps": 2}})
     rt = _fixed_offset_runtime(tmp_path / "stall", stall, [0.0, 0.0, -0.02, 0.0, 0.0], 20, fallback_scoop_m=fb)
-    acts = run(rt, [0.05, 0.05 + 0.0005, 0.05, 0.05])  # still for 2 steps under the rim, on the 3rd act
+    acts = run(rt, [0.05, 0.05 + 0.0005, 0.05, 0.05])  # still 40 mm short of its target 2 steps, on the 3rd act
     assert rt.fallback == "stall" and rt.fallback_join == 2  # the dive's first pose, the nearest after it
     np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.01, 0.01, 0.02, 0.02], atol=1e-4)
     np.testing.assert_allclose(acts[3].tip_target[0], 0.17, atol=1e-4)
     acts = run(rt, [0.05, 0.04, 0.03, 0.02])  # moving: the network's
     assert rt.fallback is None
     np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.01] * 4, atol=1e-4)
+    waits = _fixed_offset_runtime(tmp_path / "waits", stall, [0.0, 0.0, 0.02, 0.0, 0.0], 20, fallback_scoop_m=fb)
+    acts = run(waits, [0.05] * 6)  # still, but where it is asked to be (0.05): the network waits, no stall
+    assert waits.fallback is None
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.05] * 6, atol=1e-4)
 
     with pytest.raises(ValueError, match="fallback_stall_steps needs fallback_scoop"):
         BCModelConfig.model_validate({"action": "anchored", "fallback_stall_steps": 3})

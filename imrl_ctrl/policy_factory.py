@@ -142,7 +142,8 @@ class LearnedPolicy:
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
-        return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase="bc", done=a.done)
+        phase = "fallback" if getattr(self.runtime, "fallback", None) else "bc"  # bc.model.fallback_scoop
+        return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase=phase, done=a.done)
 
     def _stall_rule(self, tip_target: Any) -> Any:
         """The tip target held at the measured tip's height where the tip has stalled near the rim

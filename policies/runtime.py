@@ -16,7 +16,9 @@ geometry from perception bound what it learned from one bowl: in a bowl smaller 
 the scoop is scaled down horizontally (``_scale``), the dish's lowest point stays
 ``FLOOR_CLEARANCE_M`` above the estimated floor (less over thin food with
 ``bc.model.thin_food_submersion_m``: ``floor_clearance``), and below the rim the tip stays
-``WALL_CLEARANCE_M`` inside the estimated wall.
+``WALL_CLEARANCE_M`` inside the estimated wall. With ``bc.model.fallback_scoop`` a scoop the network
+would end without one (it turns back, or says done, before the spoon has been below the rim) follows
+the demos' median scoop instead, from where that passes the spoon (``_falls_back``).
 
 It is pure compute on arrays (``act`` takes images and joint positions), so it knows nothing of
 the executor: ``imrl_ctrl.policy_factory`` adapts it to the Policy protocol, and it runs in the
@@ -65,6 +67,9 @@ FALLBACK_RISE_M = 0.005
 #: or farther from the last tip target, is a stalled one: the spoon is held short of where it is asked [m]
 STILL_STEP_M = 0.001
 STALL_LAG_M = 0.005
+#: bc.model.fallback_scoop: the fallback is taken only where it ends within this x the policy's max_steps:
+#: later it runs into the run's scoop timeout (12 s against the bundled policy's 8.5 s of max_steps)
+FALLBACK_END_FACTOR = 1.3
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
 #: and a little [m]
 WALL_CLEARANCE_M = 0.02
@@ -464,7 +469,8 @@ class BCRuntime:
         that passes the spoon's height. "stall" (``fallback_stall_steps``): the spoon stood still below
         the rim that many steps, each time short of the last target by ``STALL_LAG_M`` or more (held
         there: by the safety layer, a bound, the food; a spoon that reached its target and waits is
-        the network's choice); it joins at the fallback's pose nearest the spoon after its dive."""
+        the network's choice); it joins at the fallback's pose nearest the spoon after its dive. Either
+        only where the fallback ends within ``FALLBACK_END_FACTOR`` x ``max_steps``."""
         assert self.fallback_scoop is not None
         rim = anchor.rim_z_m
         moved = np.inf if self._prev_tip is None else float(np.linalg.norm(tip[:3] - self._prev_tip[:3]))
@@ -482,6 +488,9 @@ class BCRuntime:
             near = np.linalg.norm(poses[dive:, :3] - tip[:3], axis=1)
             self.fallback, self.fallback_join = "stall", dive + int(np.argmin(near))
         else:
+            return False
+        if self._step + len(poses) - self.fallback_join > FALLBACK_END_FACTOR * self.max_steps:
+            self.fallback = self.fallback_join = None  # too late: it would not end before the scoop's timeout
             return False
         self._fb_i = self.fallback_join
         return True

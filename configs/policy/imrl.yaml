@@ -64,6 +64,13 @@ bc:
     thin_food_floor_m: 0.007       # comes down to let the dish 6 mm under the surface, to 7 mm at the lowest (the
                                    # small validation bowl's thin layers: 8 of its 30 scoops gained on seeds 1 and 2,
                                    # no one-scoop episode lost; README: the floor bound)
+    fallback_scoop: true       # run time: a scoop the network would end without one (before the spoon has been
+                               # below the rim it turns back up or says done) follows the demos' median scoop from
+                               # where that passes the spoon; the network's own scoops are never changed (validation:
+                               # 1 of 120 one-scoop episodes gained, none lost; README: the fallback scoop)
+    fallback_stall_steps: 15   # ... and so does a spoon held still below the rim, 5 mm or more short of its target,
+                               # 15 policy steps in a row (the layer braking a dish near the wall in a meal's later
+                               # scoops), from the fallback's pose nearest it after the dive
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

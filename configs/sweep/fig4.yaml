@@ -25,6 +25,8 @@ variants:
       bc.model.anchor_heading: false
       bc.model.scoop_point_input: false
       bc.model.thin_food_submersion_m: null  # the anchored action's floor bound: no anchor here
+      bc.model.fallback_scoop: false         # nor its fallback scoop
+      bc.model.fallback_stall_steps: null
   - name: vis                       # Vis (Sundaresan et al., visual information only): open loop, no learning
     stage: vis
   - name: no_visual_physical        # ablation: without the visual and physical representations
@@ -40,6 +42,8 @@ variants:
       bc.model.absolute_inputs: true  # the joint positions and the image-space scoop point (no anchor)
       bc.model.anchor_heading: false
       bc.model.thin_food_submersion_m: null
+      bc.model.fallback_scoop: false
+      bc.model.fallback_stall_steps: null
   # A ResNet-50 (or any torchvision ResNet state_dict: MoCo-v3's, say) from a file of yours, frozen;
   # without the file imrl-train stops with a clear error (nothing is downloaded):
   # - name: resnet50_frozen

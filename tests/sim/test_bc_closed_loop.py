@@ -44,6 +44,9 @@ def test_smoke_training_writes_both_stages_and_a_deployable_policy(smoke_policy:
     assert doc["config"]["max_steps"] > 10 and len(doc["config"]["default_scoop_xy"]) == 2
     final = doc["meta"]["final"]
     assert np.isfinite(final["train_nll"]) and 0.0 <= final["train_progress_mae"] <= 1.0
+    fallback = np.asarray(doc["config"]["fallback_scoop_m"])  # the shipped config's bc.model.fallback_scoop
+    assert doc["config"]["bc"]["model"]["fallback_scoop"] and fallback.ndim == 2 and fallback.shape[1] == 5
+    assert len(fallback) >= 2 and np.isfinite(fallback).all()
     rows = (smoke_policy / "bc" / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("epoch,nll,progress_bce") and len(rows) == 1 + 3  # eval_every 1, 3 epochs
     times = json.loads((smoke_policy / "train_times.json").read_text())
@@ -60,6 +63,7 @@ def test_bc_stage_alone_trains_on_an_existing_representation(smoke_policy: Path,
             "--set", f"bc.data.demos={demos}", "--set", "bc.data.success_only=false", "--set", "bc.optim.epochs=2",
             "--set", "bc.model.action=delta", "--set", "bc.model.absolute_inputs=true",
             "--set", "bc.model.anchor_heading=false", "--set", "bc.model.thin_food_submersion_m=null",
+            "--set", "bc.model.fallback_scoop=false", "--set", "bc.model.fallback_stall_steps=null",
             "--set", "bc.storage=fp32"]
     assert train_main(argv) == 0
     doc = json.loads((tmp_path / "bc" / "policy" / "checkpoint.json").read_text())

@@ -535,10 +535,10 @@ def test_the_fallback_scoop_takes_over_only_a_scoop_the_network_would_end_withou
     """fallback_scoop: a scoop whose spoon has been below the rim stays the network's (done included);
     where it has not, the network turning back up (5 mm over the lowest tip) or saying done hands the
     rest of the scoop to the fallback scoop, joined where it passes the spoon's height and done after
-    its last step; fallback_stall_steps also hands over a spoon held still below the rim short of its
-    target (not one that waits where it is asked to be), joined at the fallback's pose nearest it after
-    its dive. The events say which; the options and the checkpoint
-    are checked."""
+    its last step, unless it would end after 1.3 x max_steps; fallback_stall_steps also hands over a
+    spoon held still below the rim short of its target (not one that waits where it is asked to be),
+    joined at the fallback's pose nearest it after its dive. The events and the targets' phase say
+    which; the options and the checkpoint are checked."""
     from policies.scene_anchor import ScoopAnchor
 
     fb = [[0.0, 0.0, 0.12, 0.0, 0.0], [0.0, 0.0, 0.06, 0.0, 0.0], [0.0, 0.0, -0.01, 0.0, 0.0],
@@ -553,26 +553,33 @@ def test_the_fallback_scoop_takes_over_only_a_scoop_the_network_would_end_withou
         return [rt.act(img, img, q, 0.1 * i, tip=np.array([0.15, -0.3, z, 0.0, 0.0])) for i, z in enumerate(heights)]
 
     cfg = BCTrainConfig.model_validate({"model": {"action": "anchored", "fallback_scoop": True}})
-    # the network always asks for the anchor + 100 mm (0.13 m), over the rim
-    folder = _save_fixed_offset(tmp_path / "policy", cfg, [0.0, 0.0, 0.10, 0.0, 0.0], 4, fallback_scoop_m=fb)
+    # the network always asks for the anchor + 100 mm (0.13 m), over the rim; done at step 10 (max_steps)
+    folder = _save_fixed_offset(tmp_path / "policy", cfg, [0.0, 0.0, 0.10, 0.0, 0.0], 10, fallback_scoop_m=fb)
     policy, _ = make_policy(str(folder), 10.0, 0)
     assert isinstance(policy, LearnedPolicy)
     rt = policy.runtime
-    acts = run(rt, [0.20, 0.15, 0.05, 0.04])  # the spoon went below the rim: the network's, to its done
+    acts = run(rt, [0.20, 0.15, 0.05] + [0.04] * 7)  # the spoon went below the rim: the network's, to its done
     assert rt.fallback is None and policy.plan_info["fallback"] is None
-    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13] * 4, atol=1e-4)
-    assert [a.done for a in acts] == [False, False, False, True]
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13] * 10, atol=1e-4)
+    assert [a.done for a in acts] == [False] * 9 + [True]
 
     acts = run(rt, [0.20, 0.12, 0.11, 0.10, 0.09])  # turns back up at 0.12: 0.13 > 0.12 + 0.005
     assert rt.fallback == "hover" and rt.fallback_join == 1  # the fallback's first pose under 0.12 (0.09)
     assert policy.plan_info["fallback"] == "hover" and policy.plan_info["fallback_join"] == 1
+    target = policy.act(_anchored_obs(q))  # the scoop's targets say so (the eval's policy_phase)
+    assert target is not None and target.phase == "fallback"
     np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13, 0.09, 0.02, 0.02, 0.13], atol=1e-4)
     np.testing.assert_allclose(acts[3].tip_target[0], 0.17, atol=1e-4)
     assert [a.done for a in acts] == [False, False, False, False, True]
 
-    acts = run(rt, [0.20] * 5)  # never under its target, then done at max_steps: from the fallback's start
-    assert rt.fallback == "hover" and rt.fallback_join == 0
-    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.13, 0.13, 0.13, 0.15, 0.09], atol=1e-4)
+    acts = run(rt, [0.20] * 10)  # done at step 10 without a rise: the fallback would end at 10 + 5 > 1.3 x 10
+    assert rt.fallback is None and rt.fallback_join is None and acts[-1].done  # too late: the network's done
+
+    says_done = _fixed_offset_runtime(tmp_path / "done", cfg, [0.0, 0.0, 0.04, 0.0, 0.0], 10, fallback_scoop_m=fb)
+    acts = run(says_done, [0.07] * 11)  # over the rim, asked to stay there; done at step 10, joined at 0.02
+    assert says_done.fallback == "hover" and says_done.fallback_join == 2  # ends at 10 + 3 <= 13
+    np.testing.assert_allclose([a.tip_target[2] for a in acts], [0.07] * 9 + [0.02, 0.02], atol=1e-4)
+    np.testing.assert_allclose(acts[10].tip_target[0], 0.17, atol=1e-4)
     assert not any(a.done for a in acts)
 
     stall = BCTrainConfig.model_validate({"model": {"action": "anchored", "fallback_scoop": True,

@@ -237,8 +237,8 @@ class BCModelConfig(_Strict):
         ge=1,
         description="with fallback_scoop: also where the spoon has stood still (under 1 mm a policy step) below the "
         "rim, 5 mm or more short of its last target, for this many policy steps in a row: the reference from its "
-        "pose nearest the spoon after its dive. A spoon held short of its target (the safety layer braking a dish "
-        "near the wall) sees the same state and asks again, step after step. null: not on a stall",
+        "pose nearest the spoon after its dive. A spoon held short of its target (by the safety layer or a bound, "
+        "in a meal's later scoops) sees the same state and asks again, step after step. null: not on a stall",
     )
     z_dropout: float = Field(default=0.0, ge=0.0, lt=1.0, description="dropout on each frame's z while training")
     done_progress: float = Field(default=0.95, gt=0.0, le=1.0, description="done once predicted progress reaches it")

@@ -69,8 +69,8 @@ bc:
                                # where that passes the spoon; the network's own scoops are never changed (validation:
                                # 1 of 120 one-scoop episodes gained, none lost; README: the fallback scoop)
     fallback_stall_steps: 15   # ... and so does a spoon held still below the rim, 5 mm or more short of its target,
-                               # 15 policy steps in a row (the layer braking a dish near the wall in a meal's later
-                               # scoops), from the fallback's pose nearest it after the dive
+                               # 15 policy steps in a row (held there, in a meal's later scoops), from the
+                               # fallback's pose nearest it after the dive
     done_progress: 0.95        # done once the predicted progress reaches it ...
     max_steps_factor: 1.1      # ... or after 1.1 x the longest demo's steps
   optim:

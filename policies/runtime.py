@@ -443,8 +443,7 @@ class BCRuntime:
         if self.anchored:
             if ref_step is not None:
                 a = bound_residual(a, mc.residual_bound_m, mc.residual_bound_rad) + ref_step
-            tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
-                                       mc.back_corner_clearance_m, self.floor_clearance_m)
+            tip_target = self._on_anchor(a, anchor, ref, scale)
             if self.fallback_scoop is not None and self._falls_back(tip_a, tip_target, done, anchor, ref, scale):
                 return self._fallback_action(anchor, ref, scale)
             self._last_tip_target = tip_target.copy()
@@ -478,22 +477,33 @@ class BCRuntime:
         self._prev_tip = tip.copy()
         stalled = moved < STILL_STEP_M and lag >= STALL_LAG_M and tip[2] < rim
         self._still = self._still + 1 if stalled else 0
-        poses = target_from_action(self.fallback_scoop * scale, ref, ANCHORED)
+        n = self.bc_cfg.model.fallback_stall_steps
         if self._low > rim and (done or tip_target[2] > self._low + FALLBACK_RISE_M):
-            below = np.flatnonzero(poses[:, 2] <= tip[2])
-            self.fallback, self.fallback_join = "hover", int(below[0]) if below.size else 0
-        elif (n := self.bc_cfg.model.fallback_stall_steps) is not None and self._still >= n:
-            z = poses[:, 2]
-            dive = int(np.flatnonzero(z <= z.min() + FALLBACK_RISE_M)[0])
-            near = np.linalg.norm(poses[dive:, :3] - tip[:3], axis=1)
-            self.fallback, self.fallback_join = "stall", dive + int(np.argmin(near))
+            why = "hover"
+        elif n is not None and self._still >= n:
+            why = "stall"
         else:
             return False
-        if self._step + len(poses) - self.fallback_join > FALLBACK_END_FACTOR * self.max_steps:
-            self.fallback = self.fallback_join = None  # too late: it would not end before the scoop's timeout
-            return False
-        self._fb_i = self.fallback_join
+        poses = target_from_action(self.fallback_scoop * scale, ref, ANCHORED)  # only once a trigger fired
+        z = poses[:, 2]
+        if why == "hover":
+            below = np.flatnonzero(z <= tip[2])
+            join = int(below[0]) if below.size else 0
+        else:
+            dive = int(np.flatnonzero(z <= z.min() + FALLBACK_RISE_M)[0])
+            join = dive + int(np.argmin(np.linalg.norm(poses[dive:, :3] - tip[:3], axis=1)))
+        if self._step + len(poses) - join > FALLBACK_END_FACTOR * self.max_steps:
+            return False  # too late: it would not end before the scoop's timeout
+        self.fallback, self.fallback_join, self._fb_i = why, join, join
         return True
+
+    def _on_anchor(
+        self, a: NDArray[np.float64], anchor: ScoopAnchor, ref: NDArray[np.float64], scale: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """An action (the mixture's, or a fallback pose) as a tip target on this scoop's anchor, kept
+        inside the bowl as perceived (``bound_to_bowl``)."""
+        return bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
+                             self.bc_cfg.model.back_corner_clearance_m, self.floor_clearance_m)
 
     def _fallback_action(
         self, anchor: ScoopAnchor, ref: NDArray[np.float64], scale: NDArray[np.float64]
@@ -502,10 +512,7 @@ class BCRuntime:
         after its last."""
         assert self.fallback_scoop is not None
         n = len(self.fallback_scoop)
-        a = self.fallback_scoop[min(self._fb_i, n - 1)]
-        mc = self.bc_cfg.model
-        tip_target = bound_to_bowl(target_from_action(a * scale, ref, ANCHORED), anchor,
-                                   mc.back_corner_clearance_m, self.floor_clearance_m)
+        tip_target = self._on_anchor(self.fallback_scoop[min(self._fb_i, n - 1)], anchor, ref, scale)
         self._fb_i += 1
         self._last_tip_target = tip_target.copy()
         return RuntimeAction(q_target=None, progress=min(1.0, self._fb_i / n), done=self._fb_i >= n,

@@ -1,5 +1,6 @@
 """The reports of ``imrl-eval``: the aggregates per condition x policy and per group, the Markdown
-tables (eval.md), the bar chart (eval.png) and eval.json.
+tables (eval.md), the bar chart (eval.png), the paper's Fig. 4 layout (fig4.png,
+:mod:`imrl_ctrl.fig4_plot`) and eval.json.
 
 SUR, SFR and collision rate are shown in % of the scoops, each with its Wilson 95 % interval; AFS in
 % of the bowl's volume: the mean per scoop for seen and unseen conditions, the total over the run's N
@@ -458,7 +459,8 @@ def write_outputs(
     reused: int,
     interrupted: bool,
 ) -> Written:
-    """eval.json, eval.md and (when an episode finished) eval.png in ``out``, from the matrix's records."""
+    """eval.json, eval.md and (when an episode finished) eval.png and fig4.png in ``out``, from the
+    matrix's records."""
     recs = list(records)
     cells = aggregate(m.conditions, m.specs, recs)
     groups = group_stats(cells)
@@ -501,6 +503,7 @@ def write_outputs(
             "episodes": EPISODES_FILE,
             "markdown": "eval.md",
             "plot": "eval.png" if finished else None,
+            "fig4": "fig4.png" if finished else None,
             "trajectories": "trajectories.png" if traj else None,
         },
     }
@@ -510,6 +513,9 @@ def write_outputs(
     if finished:
         title = f"imrl-eval: {finished} episodes, seed {m.cfg.seed}, fill {m.cfg.fill_fraction:.2f}"
         paths.append(write_plot(cells, m.specs, out / "eval.png", title))
+        from imrl_ctrl.fig4_plot import write_fig4
+
+        paths.append(write_fig4(cells, m.specs, m.cfg.ablations, labels, out / "fig4.png", title))
         if traj:
             from imrl_ctrl.trajectories import write_trajectory_plot
 

@@ -86,8 +86,13 @@ class EvalConfig(_Strict):
     seen: ConditionSetConfig | None = None
     unseen: ConditionSetConfig | None = None
     afs: AfsConfig | None = None
+    ablations: list[str] = Field(
+        default=[],
+        description="specs among policies that ablate the first one: fig4.png draws them in its ablation panel "
+        "and the other policies as baselines",
+    )
 
-    _unique_policies = field_validator("policies")(_unique)
+    _unique_policies = field_validator("policies", "ablations")(_unique)
 
     @model_validator(mode="after")
     def _check_groups(self) -> EvalConfig:
@@ -100,6 +105,12 @@ class EvalConfig(_Strict):
             if both:
                 pairs = ", ".join(f"{b} x {f}" for b, f in sorted(both))
                 raise ValueError(f"a condition cannot be both seen and unseen: {pairs}")
+        stray = [a for a in self.ablations if a not in self.policies[1:]]
+        if stray:
+            raise ValueError(
+                f"ablations {stray} are not among the policies after the first ({self.policies}): an ablation is "
+                "compared with the first policy, so list it in policies too (imrl-eval --ablation SPEC does both)"
+            )
         return self
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from imrl_ctrl.config import CONFIG_ROOT, ConfigError
 
@@ -59,6 +59,10 @@ class SweepEvalConfig(_Strict):
     only: list[str] | None = Field(default=None, description="imrl-eval --only: seen, unseen, afs")
     episodes: int | None = Field(default=None, ge=1, description="imrl-eval --episodes")
     workers: int | None = Field(default=None, ge=1, description="imrl-eval --workers")
+    ablations: list[str] = Field(
+        default_factory=list,
+        description="variants evaluated as ablations of the first variant (imrl-eval --ablation; fig4.png)",
+    )
 
 
 class SweepConfig(_Strict):
@@ -77,6 +81,16 @@ class SweepConfig(_Strict):
         if len(set(names)) != len(names):
             raise ValueError(f"every variant name may appear once, got {names}")
         return v
+
+    @model_validator(mode="after")
+    def _ablations_are_variants(self) -> SweepConfig:
+        names = [v.name for v in self.variants]
+        stray = [a for a in (self.eval.ablations if self.eval else []) if a not in names[1:]]
+        if stray:
+            raise ValueError(
+                f"eval.ablations {stray} are not variants after the first (the reference), which are {names[1:]}"
+            )
+        return self
 
     @field_validator("seeds")
     @classmethod

@@ -56,3 +56,4 @@ variants:
 eval:
   config: default
   policies: [expert]
+  ablations: [no_visual_physical, no_temporal, no_geometric]  # fig4.png: against imrl in the ablation panel

@@ -32,3 +32,4 @@ eval:                             # imrl-eval of every run's policy, beside the 
   policies: [expert]
   smoke: true
   only: [seen]
+  ablations: [no_temporal]        # drawn against full in fig4.png's ablation panel, vis and the expert as baselines

@@ -1,6 +1,6 @@
 """``imrl-eval``: the closed-loop evaluation matrix (seen, unseen and AFS conditions x policies).
 
-imrl-eval [--config NAME|PATH] [--policy SPEC ...] [--out DIR] [--workers N] [--episodes N]
+imrl-eval [--config NAME|PATH] [--policy SPEC ...] [--ablation SPEC ...] [--out DIR] [--workers N] [--episodes N]
           [--only seen|unseen|afs ...] [--smoke] [--engine local|ray] [--ray-address ADDR]
 
 Every policy runs every episode on the same seed (see :mod:`imrl_ctrl.evaluation` for the seed
@@ -62,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--episodes", type=int, metavar="N", help="episodes per seen and unseen condition (for quick checks)"
     )
     p.add_argument(
+        "--ablation",
+        nargs="+",
+        action="extend",
+        metavar="SPEC",
+        help="policies evaluated as ablations of the first one (after the other policies; fig4.png's ablation panel)",
+    )
+    p.add_argument(
         "--only", nargs="+", action="extend", metavar="GROUP", help="evaluate only these groups: seen, unseen, afs"
     )
     p.add_argument(
@@ -97,6 +104,9 @@ def resolve(args: argparse.Namespace) -> EvalConfig:
         merged.update({g: None for g in GROUPS if g not in args.only})
     if args.policy:
         merged["policies"] = args.policy
+    if args.ablation:
+        merged["ablations"] = list(dict.fromkeys(args.ablation))
+        merged["policies"] = [p for p in merged["policies"] if p not in args.ablation] + merged["ablations"]
     if args.workers is not None:
         merged["workers"] = args.workers
     if args.episodes is not None:

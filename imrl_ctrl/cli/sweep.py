@@ -37,7 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def eval_argv(e: SweepEvalConfig, runs: list[TrainRun], out: Path, args: argparse.Namespace) -> list[str]:
     """The imrl-eval command line of the sweep's evaluation."""
-    argv = ["--config", e.config, "--policy", *[str(r.policy) for r in runs], *e.policies, "--out", str(out / "eval")]
+    compared = [str(r.policy) for r in runs if r.variant not in e.ablations]
+    ablated = [str(r.policy) for r in runs if r.variant in e.ablations]
+    argv = ["--config", e.config, "--policy", *compared, *e.policies, "--out", str(out / "eval")]
+    argv += ["--ablation", *ablated] if ablated else []
     argv += ["--engine", args.engine] + (["--ray-address", args.ray_address] if args.ray_address else [])
     workers = e.workers if e.workers is not None else args.workers
     argv += (["--smoke"] if e.smoke else []) + (["--only", *e.only] if e.only else [])

@@ -50,6 +50,11 @@ def test_a_sweep_trains_every_run_once_then_evaluates_them(
     assert vis["kind"] == "vis-primitive" and runs[2]["policy"].endswith("vis/seed-0/policy")
     recs = [json.loads(line) for line in (out / "eval" / EPISODES_FILE).read_text().splitlines()]
     assert sorted(r["policy"] for r in recs) == sorted([r["policy"] for r in runs] + ["expert"])
+    summary = json.loads((out / "eval" / "eval.json").read_text())
+    assert summary["config"]["ablations"] == [runs[1]["policy"]]  # no_temporal, listed last
+    specs = [p["spec"] for p in summary["policies"]]
+    assert specs == [runs[0]["policy"], runs[2]["policy"], "expert", runs[1]["policy"]]
+    assert (out / "eval" / "fig4.png").read_bytes()[:4] == b"\x89PNG"
     stamp = [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs]
     capsys.readouterr()
     assert sweep_main([str(TINY)]) == 0  # nothing is redone
@@ -64,6 +69,7 @@ def test_a_bad_run_config_is_reported_once_with_exit_code_2(
     monkeypatch.chdir(workdir)
     cfg = yaml.safe_load(TINY.read_text())
     cfg.update(out="runs/bad", variants=[{"name": "typo", "set": {"representation.optim.epochz": 1}}])
+    del cfg["eval"]["ablations"]  # its variant is gone
     Path("bad.yaml").write_text(yaml.safe_dump(cfg))
     assert sweep_main(["bad.yaml"]) == 2
     err = capsys.readouterr().err

@@ -37,6 +37,31 @@ def test_every_row_of_the_fig4_comparison_is_a_config_imrl_train_accepts() -> No
             assert cfg.representation.optim.epochs == 0 and not cfg.bc.model.scoop_point_input
             assert cfg.bc.model.action == "absolute"
     assert next(v for v in sweep.variants if v.name == "vis").stage == "vis"
+    assert sweep.eval is not None and sweep.eval.ablations == ["no_visual_physical", "no_temporal", "no_geometric"]
+
+
+def test_the_sweeps_ablations_go_to_imrl_eval_after_the_other_policies() -> None:
+    """eval_argv: the reference and the baselines under --policy (the config's order, the expert
+    after the runs), the ablations under --ablation; an ablation that is not a later variant is refused."""
+    import argparse
+
+    from imrl_ctrl.cli.sweep import eval_argv
+    from imrl_ctrl.config import ConfigError, parse_model
+    from imrl_ctrl.sweep import plan_runs
+
+    data = read_yaml(CONFIG_ROOT / "sweep" / "fig4.yaml")[1]
+    sweep = SweepConfig.model_validate(data)
+    assert sweep.eval is not None
+    args = argparse.Namespace(engine="local", ray_address=None, workers=2)
+    argv = eval_argv(sweep.eval, plan_runs(sweep, Path("out")), Path("out"), args)
+    pol, abl = argv.index("--policy"), argv.index("--ablation")
+    named = [Path(a).parts[1] if a != "expert" else a for a in argv[pol + 1 : argv.index("--out")]]
+    assert named == ["imrl", "imagenet_frozen", "scone_like", "vis", "expert"]
+    assert [Path(a).parts[1] for a in argv[abl + 1 : argv.index("--engine")]] == [
+        "no_visual_physical", "no_temporal", "no_geometric"]  # fmt: skip
+    for stray in (["imrl"], ["no_such_variant"]):  # the reference itself, a typo
+        with pytest.raises(ConfigError, match=r"eval\.ablations"):
+            parse_model(SweepConfig, {**data, "eval": {**data["eval"], "ablations": stray}}, "test")
 
 
 def test_resampling_keeps_the_course_and_its_ends() -> None:

@@ -84,6 +84,19 @@ def test_an_empty_matrix_is_refused() -> None:
     assert "nothing to evaluate" in _err(seen=None, unseen=None, afs=None)
 
 
+def test_ablations_are_later_policies_and_the_flag_adds_them_last() -> None:
+    assert _cfg(policies=["bundled", "expert", "runs/a"], ablations=["runs/a"]).ablations == ["runs/a"]
+    for bad in (["runs/b"], ["bundled"]):  # not a policy; the reference itself
+        err = _err(policies=["bundled", "expert", "runs/a"], ablations=bad)
+        assert "ablations" in err and "--ablation" in err
+    from imrl_ctrl.cli.eval import build_parser, resolve
+
+    cfg = resolve(build_parser().parse_args(["--policy", "bundled", "runs/a", "expert", "--ablation", "runs/a"]))
+    assert cfg.policies == ["bundled", "expert", "runs/a"] and cfg.ablations == ["runs/a"]
+    cfg = resolve(build_parser().parse_args(["--ablation", "runs/b"]))  # beside the config's policies
+    assert cfg.policies == ["bundled", "expert", "runs/b"] and cfg.ablations == ["runs/b"]
+
+
 # --- seeds -------------------------------------------------------------------------------------------
 
 
@@ -243,6 +256,38 @@ def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
     cells = aggregate(conds, ["bundled", "expert"], recs)
     path = write_plot(cells, ["bundled", "expert"], tmp_path / "eval.png", "imrl-eval test")
     assert path.stat().st_size > 10_000 and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_fig4_pools_each_panel_over_its_cells_and_draws_every_panel(tmp_path: Path) -> None:
+    from imrl_ctrl.fig4_plot import Pooled, pool, write_fig4
+    from imrl_ctrl.stats import wilson_interval
+
+    conds = conditions(_cfg())
+    pols = ["bundled", "vis", "no_temporal"]
+    # bundled succeeds on every scoop; vis on episode 0 only; the ablation on unseen rice only
+    wins = {
+        "bundled": lambda c, i: True,
+        "vis": lambda c, i: i == 0,
+        "no_temporal": lambda c, i: c.food == "rice",
+    }
+    recs = [
+        _record(c, p, i, [_scoop(k, "success" if wins[p](c, i) else "too_little", 0.01) for k in range(c.scoops)])
+        for c in conds
+        for p in pols
+        for i in range(min(c.episodes, 3))
+    ]
+    cells = aggregate(conds, pols, recs)
+    unseen_vis = [c for c in cells if c.group == "unseen" and c.policy == "vis"]
+    pooled = pool(unseen_vis)
+    # the finished episodes' scoops (as the tables count them): 9 conditions x 3, episode 0 won
+    assert pooled.scoops == 27 and pooled.rate == pytest.approx(9 / 27)
+    assert pooled.ci == pytest.approx(wilson_interval(9, 27))
+    rice = pool([c for c in cells if c.group == "unseen" and c.policy == "no_temporal"])
+    assert rice.rate == pytest.approx(9 / 27)  # 3 bowls x 3 rice episodes
+    assert pool([c for c in cells if c.policy == "nobody"]) == Pooled(None, None, 0)
+    for ablations in (["no_temporal"], []):
+        path = write_fig4(cells, pols, ablations, {p: p for p in pols}, tmp_path / "fig4.png", "test")
+        assert path.stat().st_size > 10_000 and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 # --- the episode store ---------------------------------------------------------------------------------

@@ -1,0 +1,185 @@
+"""fig4.png: the evaluation drawn as the paper's Fig. 4 draws its comparison.
+
+The first policy is the reference (IMRL); the policies listed as ablations (``ablations`` in the eval
+config, ``imrl-eval --ablation``) are drawn against it in the ablation panel, every other policy (the
+baselines, the expert) against it in the others.
+
+- (a)-(c) the seen bowls, per food: SUR and SFR with Wilson 95 % whiskers, and AFS, the mean per
+  scoop of the seen conditions beside the AFS run's total (the paper's 10-scoop AFS);
+- (d) generalization: SUR on the unseen conditions per bowl (pooled over the foods), per food
+  (pooled over the bowls) and over all of them;
+- (e) ablations: SUR on seen, unseen and the AFS run's scoops, pooled, the reference against its
+  ablations.
+
+A pooled rate is the successes over the scoops of its cells' finished episodes (a scoop an episode
+never ran is a failure, as in the tables), its interval Wilson's on that count: the cells share
+nothing but the policy, so the scoops are independent.
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from imrl_ctrl.eval_report import CellStats
+from imrl_ctrl.stats import wilson_interval
+
+
+@dataclass(frozen=True)
+class Pooled:
+    """A rate over several cells' planned scoops, with its Wilson 95 % interval (None: no scoop)."""
+
+    rate: float | None
+    ci: tuple[float, float] | None
+    scoops: int
+
+
+def pool(cells: Sequence[CellStats], count: str = "successes") -> Pooled:
+    """``count`` (successes, failures) summed over ``cells`` against their planned scoops."""
+    n = sum(c.planned_scoops for c in cells if c.episodes)
+    if not n:
+        return Pooled(None, None, 0)
+    k = sum(getattr(c, count) for c in cells if c.episodes)
+    return Pooled(k / n, wilson_interval(k, n), n)
+
+
+@dataclass(frozen=True)
+class _Series:
+    label: str
+    color: Any
+    values: list[Pooled]
+
+
+def _bars(ax: Any, ticks: Sequence[str], series: Sequence[_Series], ylabel: str, *, whiskers: bool = True) -> None:
+    """Grouped bars, one group per tick and one bar per series, in %; Wilson whiskers where known."""
+    width = 0.8 / max(len(series), 1)
+    for j, s in enumerate(series):
+        pos = [i + (j - (len(series) - 1) / 2) * width for i in range(len(ticks))]
+        ys = [math.nan if v.rate is None else 100 * v.rate for v in s.values]
+        ax.bar(pos, ys, width=width * 0.95, color=s.color, label=s.label)
+        if whiskers:
+            lo = [0.0 if v.ci is None else y - 100 * v.ci[0] for v, y in zip(s.values, ys, strict=True)]
+            hi = [0.0 if v.ci is None else 100 * v.ci[1] - y for v, y in zip(s.values, ys, strict=True)]
+            ax.errorbar(pos, ys, yerr=[lo, hi], fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)
+    ax.set_xticks(range(len(ticks)))
+    ax.set_xticklabels([textwrap.fill(t, 14) for t in ticks], fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_axisbelow(True)
+    if whiskers:
+        ax.set_ylim(0, 105)
+
+
+def _note(ax: Any, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4", wrap=True)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def write_fig4(
+    cells: Sequence[CellStats],
+    policies: Sequence[str],
+    ablations: Sequence[str],
+    labels: dict[str, str],
+    path: Path,
+    title: str,
+) -> Path:
+    """Write fig4.png (see the module docstring) from the eval's cells; ``policies`` in report order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    colors = plt.get_cmap("tab10").colors  # type: ignore[attr-defined]
+    color = {p: colors[i % len(colors)] for i, p in enumerate(policies)}
+    compared = [p for p in policies if p not in ablations]  # the reference, then the baselines
+    ablated = [policies[0], *[p for p in policies if p in ablations]] if ablations else []
+
+    def select(group: str, policy: str, *, bowl: str | None = None, food: str | None = None) -> list[CellStats]:
+        return [
+            c for c in cells
+            if c.group == group and c.policy == policy and bowl in (None, c.bowl) and food in (None, c.food)
+        ]  # fmt: skip
+
+    def series(pols: Sequence[str], values: Callable[[str], list[Pooled]]) -> list[_Series]:
+        return [_Series(labels[p], color[p], values(p)) for p in pols]
+
+    seen_foods = list(dict.fromkeys(c.food for c in cells if c.group == "seen"))
+    unseen_bowls = list(dict.fromkeys(c.bowl for c in cells if c.group == "unseen"))
+    unseen_foods = list(dict.fromkeys(c.food for c in cells if c.group == "unseen"))
+    afs_cells = [c for c in cells if c.group == "afs"]
+
+    fig = plt.figure(figsize=(max(12.0, 1.1 * len(compared) * (len(unseen_bowls) + len(unseen_foods) + 1)), 9.0))
+    grid = fig.add_gridspec(2, 3, height_ratios=(1.0, 1.05))
+    ax_sur, ax_sfr, ax_afs = (fig.add_subplot(grid[0, i]) for i in range(3))
+    ax_gen, ax_abl = fig.add_subplot(grid[1, :2]), fig.add_subplot(grid[1, 2])
+
+    if seen_foods:
+        for ax, count, name in ((ax_sur, "successes", "SUR"), (ax_sfr, "failures", "SFR")):
+
+            def per_food(p: str, count: str = count) -> list[Pooled]:
+                return [pool(select("seen", p, food=f), count) for f in seen_foods]
+
+            _bars(ax, seen_foods, series(compared, per_food), f"{name} [% of scoops]")
+            ax.set_title(f"({'a' if name == 'SUR' else 'b'}) seen bowl: {name} per food", fontsize=10)
+    else:
+        for ax in (ax_sur, ax_sfr):
+            _note(ax, "no seen conditions in this evaluation")
+
+    def afs_values(p: str) -> list[Pooled]:
+        out = []
+        for f in seen_foods:
+            mine = [c.afs_per_scoop for c in select("seen", p, food=f) if c.afs_per_scoop is not None]
+            out.append(Pooled(sum(mine) / len(mine) if mine else None, None, 0))
+        totals = [c.afs_total for c in afs_cells if c.policy == p and c.afs_total is not None]
+        return out + ([Pooled(sum(totals) / len(totals) if totals else None, None, 0)] if afs_cells else [])
+
+    afs_ticks = [f"{f} (per scoop)" for f in seen_foods]
+    if afs_cells:
+        afs_ticks.append(f"{afs_cells[0].food}: {afs_cells[0].scoops_per_episode} scoops (total)")
+    if afs_ticks:
+        _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", whiskers=False)
+        ax_afs.set_title("(c) amount of food scooped", fontsize=10)
+    else:
+        _note(ax_afs, "no seen or AFS conditions in this evaluation")
+
+    if unseen_bowls:
+        gen_ticks = [*unseen_bowls, *unseen_foods, "all unseen"]
+
+        def gen_values(p: str) -> list[Pooled]:
+            per_bowl = [pool(select("unseen", p, bowl=b)) for b in unseen_bowls]
+            per_food = [pool(select("unseen", p, food=f)) for f in unseen_foods]
+            return [*per_bowl, *per_food, pool(select("unseen", p))]
+
+        _bars(ax_gen, [t.replace("_", " ") for t in gen_ticks], series(compared, gen_values), "SUR [% of scoops]")
+        for x in (len(unseen_bowls) - 0.5, len(unseen_bowls) + len(unseen_foods) - 0.5):
+            ax_gen.axvline(x, color="0.6", lw=0.8, ls="--")
+        ax_gen.set_title(
+            "(d) generalization: unseen bowls (over their foods), unseen foods (over the bowls)", fontsize=10
+        )
+    else:
+        _note(ax_gen, "no unseen conditions in this evaluation")
+
+    if ablated:
+        groups = [g for g in ("seen", "unseen", "afs") if any(c.group == g for c in cells)]
+        _bars(
+            ax_abl, [{"afs": "AFS run's scoops"}.get(g, g) for g in groups],
+            series(ablated, lambda p: [pool(select(g, p)) for g in groups]), "SUR [% of scoops]",
+        )  # fmt: skip
+        ax_abl.set_title("(e) ablations", fontsize=10)
+        ax_abl.legend(fontsize=7, loc="lower right")
+    else:
+        _note(ax_abl, "no ablations in this evaluation\n(imrl-eval --ablation SPEC ...)")
+
+    handles = [plt.Rectangle((0, 0), 1, 1, color=color[p]) for p in compared]
+    fig.legend(handles, [labels[p] for p in compared], title="policy", loc="upper center",
+               bbox_to_anchor=(0.5, 0.95), ncol=min(len(compared), 6))  # fmt: skip
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

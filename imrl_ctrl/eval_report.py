@@ -22,6 +22,7 @@ from typing import Any
 
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
+from imrl_ctrl.sim.metrics import FALLBACK_PHASE
 from imrl_ctrl.stats import PairedComparison, paired, wilson_interval
 
 GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
@@ -68,6 +69,8 @@ class CellStats:
     sur_ci: Interval | None = None  # Wilson 95 % intervals over the planned scoops
     sfr_ci: Interval | None = None
     collision_ci: Interval | None = None
+    fallbacks: int = 0  # scoops a learned policy ended on its fallback scoop (policy_phase "fallback")
+    fallback_successes: int = 0  # of those, the successful ones
 
     @property
     def afs(self) -> float | None:
@@ -91,6 +94,7 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
     successes = sum(s.success for s in scoops)
     failures = sum(s.spill or not s.enough or not s.completed for s in scoops) + missing
     collisions = sum(s.collision for s in scoops)
+    fell_back = [s for s in scoops if s.policy_phase == FALLBACK_PHASE]
 
     def ci(count: int) -> Interval | None:
         return wilson_interval(count, planned) if planned else None
@@ -121,6 +125,8 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
         sur_ci=ci(successes),
         sfr_ci=ci(failures),
         collision_ci=ci(collisions),
+        fallbacks=len(fell_back),
+        fallback_successes=sum(s.success for s in fell_back),
     )
 
 
@@ -321,6 +327,7 @@ def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
         "faults",
         "interventions",
         "act p50 ms",
+        "fallback scoops (won)",
     ]
     lines = [_row(head), _row(["---"] * 4 + ["---:"] * (len(head) - 4))]
     for c in cells:
@@ -341,6 +348,7 @@ def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
                     str(c.faults),
                     str(c.interventions),
                     "-" if c.act_ms_p50 is None else f"{c.act_ms_p50:.2f}",
+                    f"{c.fallbacks} ({c.fallback_successes})" if c.fallbacks else "-",
                 ]
             )
         )

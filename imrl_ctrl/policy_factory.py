@@ -14,6 +14,7 @@ import numpy as np
 
 from imrl_ctrl.config import ConfigError
 from imrl_ctrl.sim.expert import MAX_IK_STEP_RAD, ScriptedExpert
+from imrl_ctrl.sim.metrics import FALLBACK_PHASE
 from imrl_ctrl.sim.planning import heading, joints_for_tip, spoon_points, tip_params, tip_pose
 from imrl_ctrl.sim.robot import IKError
 from imrl_ctrl.types import JointTarget, Observation, Policy, frozen_array
@@ -142,7 +143,7 @@ class LearnedPolicy:
         else:
             q = a.q_target
         self._q_last = np.array(q, dtype=np.float64)
-        phase = "fallback" if getattr(self.runtime, "fallback", None) else "bc"  # bc.model.fallback_scoop
+        phase = FALLBACK_PHASE if getattr(self.runtime, "fallback", None) else "bc"  # bc.model.fallback_scoop
         return JointTarget(t_obs=obs.t, q=frozen_array(q, (6,)), phase=phase, done=a.done)
 
     def _stall_rule(self, tip_target: Any) -> Any:

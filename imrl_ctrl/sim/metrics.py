@@ -75,6 +75,9 @@ def in_bowl(
     return horiz & (local[:, 2] > -0.01)
 
 
+FALLBACK_PHASE = "fallback"  # a learned policy's targets on its fallback scoop (bc.model.fallback_scoop)
+
+
 @dataclass(frozen=True)
 class ScoopResult:
     index: int
@@ -90,7 +93,7 @@ class ScoopResult:
     success: bool
     outcome: str
     duration_s: float
-    policy_phase: str
+    policy_phase: str  # the phase of the scoop's last target: FALLBACK_PHASE where a learned policy fell back
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

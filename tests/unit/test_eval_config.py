@@ -127,7 +127,7 @@ def test_seeds_are_paired_distinct_and_independent_of_the_other_conditions() -> 
 # --- aggregates and tables from synthetic records -------------------------------------------------------
 
 
-def _scoop(i: int, outcome: str = "success", frac: float = 0.02) -> ScoopResult:
+def _scoop(i: int, outcome: str = "success", frac: float = 0.02, phase: str = "hold") -> ScoopResult:
     return ScoopResult(
         index=i,
         scooped_count=int(frac * 500),
@@ -142,7 +142,7 @@ def _scoop(i: int, outcome: str = "success", frac: float = 0.02) -> ScoopResult:
         success=outcome == "success",
         outcome=outcome,
         duration_s=5.0,
-        policy_phase="hold",
+        policy_phase=phase,
     )
 
 
@@ -180,8 +180,10 @@ def _synthetic() -> list[EpisodeRecord]:
     outs = ["success", "spilled", "success", "too_little"]
     recs = [_record(SEEN, "expert", i, [_scoop(0, o, 0.01 * (i + 1))]) for i, o in enumerate(outs)]
     recs.append(_record(SEEN, "bc", 0, [], fault="refused to start", act_ms_p50=None))  # no scoop ran
-    recs.append(_record(SEEN, "bc", 1, [_scoop(0, "collision_spoon")], interventions={"tilt": 3, "brake": 1}))
-    recs.append(_record(AFS, "expert", 0, [_scoop(0, frac=0.04), _scoop(1, frac=0.03), _scoop(2, frac=0.02)]))
+    recs.append(_record(SEEN, "bc", 1, [_scoop(0, "collision_spoon", phase="fallback")],
+                        interventions={"tilt": 3, "brake": 1}))  # fmt: skip
+    recs.append(_record(AFS, "expert", 0, [_scoop(0, frac=0.04), _scoop(1, frac=0.03, phase="fallback"),
+                                           _scoop(2, frac=0.02, phase="fallback")]))  # fmt: skip
     recs.append(_record(AFS, "expert", 1, [_scoop(0, frac=0.05), _scoop(1, "incomplete", frac=0.0)]))  # stopped early
     recs.append(_record(AFS, "expert", 5, [_scoop(0)]))  # outside the matrix (run 5 of 2): ignored
     return recs
@@ -202,6 +204,7 @@ def test_aggregates_count_unrun_scoops_as_failures() -> None:
     assert (a.episodes, a.scoops, a.planned_scoops) == (2, 5, 6)
     assert a.sur == pytest.approx(4 / 6) and a.sfr == pytest.approx(2 / 6)
     assert a.afs_total == pytest.approx((0.09 + 0.05) / 2) and a.afs == a.afs_total
+    assert (a.fallbacks, a.fallback_successes, e.fallbacks, b.fallbacks, b.fallback_successes) == (2, 2, 0, 1, 0)
     empty = cell[("afs", "bc")]
     assert empty.episodes == 0 and empty.sur is None and empty.afs is None
     groups = {(g.group, g.policy): g for g in group_stats(cells)}
@@ -224,6 +227,7 @@ def test_markdown_tables() -> None:
     report = markdown_report(cells, group_stats(cells), [("expert", "the expert"), ("bc", "a BC policy")], "hdr")
     assert table in report and "## Details" in report and "a BC policy" in report and "refused" not in report
     assert "Paired" not in report  # no comparison given
+    assert "fallback scoops (won)" in report and report.count("| 2 (2) |") == 1 and report.count("| 1 (0) |") == 1
 
 
 def test_paired_comparisons_pair_scoops_by_seed_and_count_unrun_ones_as_failures() -> None:

@@ -41,7 +41,7 @@ from policies.runtime import (
     measure_anchor,
     radius_scale,
 )
-from policies.scene_anchor import ScoopAnchor, food_depth_m, scoop_anchor
+from policies.scene_anchor import ScoopAnchor, measured_food_depth_m, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 
 #: bc.model.thin_food_floor_m's default: a primitive written before the option reads as the constant bound
@@ -240,7 +240,7 @@ class PrimitiveRuntime:
             self._anchor, self.scoop_point_found = measure_anchor(env_rgb, env_depth, env_camera, self.segmenter,
                                                                   self.default_anchor)
             self.floor_clearance_m = floor_clearance(
-                food_depth_m(self._anchor) if self.scoop_point_found else float("nan"),
+                measured_food_depth_m(self._anchor, self.scoop_point_found),
                 self.primitive.thin_food_submersion_m, self.primitive.thin_food_floor_m)
         p = self.primitive
         ref, _ = anchor_ref(self._anchor, p.anchor_z, p.heading)

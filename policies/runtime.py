@@ -49,7 +49,7 @@ from policies.scene_anchor import (
     HEADING_OFFSETS_DEG,
     ScoopAnchor,
     depth_group,
-    food_depth_m,
+    measured_food_depth_m,
     scoop_anchor,
 )
 from policies.segmentation import ClassicalSegmenter, Segmenter
@@ -370,7 +370,7 @@ class BCRuntime:
             self._xy = self._anchor.xy
             mc = self.bc_cfg.model
             self.floor_clearance_m = floor_clearance(
-                food_depth_m(self._anchor) if self.scoop_point_found else float("nan"),
+                measured_food_depth_m(self._anchor, self.scoop_point_found),
                 mc.thin_food_submersion_m, mc.thin_food_floor_m)
         return self._anchor
 
@@ -412,7 +412,7 @@ class BCRuntime:
             ref_step = None  # bc.model.reference_scoop: the reference scoop's pose at this step (its last after)
             if self.references is not None:
                 if self.reference is None:  # the group of the depth measured once per scoop (none: the middle)
-                    depth = food_depth_m(anchor) if self.scoop_point_found else float("nan")
+                    depth = measured_food_depth_m(anchor, self.scoop_point_found)
                     self.reference_group = depth_group(depth, self.reference_edges)
                     self.reference = self.references[self.reference_group]
                 ref_step = self.reference[min(self._reference_step(tip_a), len(self.reference) - 1)]

@@ -131,6 +131,12 @@ def food_depth_m(anchor: ScoopAnchor) -> float:
     return float(anchor.point_m[2] - anchor.floor_z_m)
 
 
+def measured_food_depth_m(anchor: ScoopAnchor, found: bool | None) -> float:
+    """``food_depth_m`` where the segmenter found the food (``found``: the anchor's point is on it),
+    NaN where it did not: the anchor is then the default one, and its depth is not a measurement."""
+    return food_depth_m(anchor) if found else float("nan")
+
+
 def depth_group(depth_m: float, edges_m: list[float]) -> int:
     """Which of the ``len(edges_m) + 1`` food-depth groups (ascending edges [m]) ``depth_m`` falls
     in; a depth not measured (NaN: no food found) goes to the middle group (of an even count, the

@@ -55,5 +55,6 @@ variants:
   #     representation.encoder.fine_tune: false
 eval:
   config: default
-  policies: [expert]
+  policies: [bundled, expert]       # beside the runs: the shipped checkpoint (trained on an earlier recording of
+                                    # the same demo config, so not a same-demos row) and the scripted expert
   ablations: [no_visual_physical, no_temporal, no_geometric]  # fig4.png: against imrl in the ablation panel

@@ -55,8 +55,8 @@ def test_the_sweeps_ablations_go_to_imrl_eval_after_the_other_policies() -> None
     args = argparse.Namespace(engine="local", ray_address=None, workers=2)
     argv = eval_argv(sweep.eval, plan_runs(sweep, Path("out")), Path("out"), args)
     pol, abl = argv.index("--policy"), argv.index("--ablation")
-    named = [Path(a).parts[1] if a != "expert" else a for a in argv[pol + 1 : argv.index("--out")]]
-    assert named == ["imrl", "imagenet_frozen", "scone_like", "vis", "expert"]
+    named = [Path(a).parts[1] if "/" in a else a for a in argv[pol + 1 : argv.index("--out")]]
+    assert named == ["imrl", "imagenet_frozen", "scone_like", "vis", "bundled", "expert"]
     assert [Path(a).parts[1] for a in argv[abl + 1 : argv.index("--engine")]] == [
         "no_visual_physical", "no_temporal", "no_geometric"]  # fmt: skip
     for stray in (["imrl"], ["no_such_variant"]):  # the reference itself, a typo

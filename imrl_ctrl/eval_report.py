@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import textwrap
 from collections.abc import Iterable, Sequence
@@ -229,11 +230,30 @@ def paired_comparisons(
 
 
 def policy_labels(specs: Sequence[str]) -> dict[str, str]:
-    """Short column names: a checkpoint path by its folder name, unless two would clash."""
+    """Short column names: a checkpoint path by its folder name; where two would clash (a sweep's
+    ``OUT/VARIANT/seed-S/bc/policy``), by the folders that tell the paths apart: without the leading
+    ones every path shares (the variant's name kept before its seeds), the trailing ``bc``/``policy``
+    folders and a last folder every path shares (one seed); the whole spec where even that clashes."""
     short = {s: Path(s).name or s for s in specs}
-    if len(set(short.values())) < len(short):
+    if len(set(short.values())) == len(short):
+        return short
+    paths = {s: Path(s).parts for s in specs if len(Path(s).parts) > 1}
+    lead = len(os.path.commonprefix(list(paths.values()))) if len(paths) > 1 else 0
+    if lead and all(len(p) > lead and p[lead].startswith("seed-") for p in paths.values()):
+        lead -= 1  # the seeds of one variant: keep the variant's name
+    trimmed = {}
+    for s, parts in paths.items():
+        rest = list(parts[lead:])
+        while len(rest) > 1 and rest[-1] in ("bc", "policy"):
+            rest.pop()
+        trimmed[s] = rest
+    lasts = {tuple(r[-1:]) for r in trimmed.values()}
+    if len(lasts) == 1 and all(len(r) > 1 for r in trimmed.values()):
+        trimmed = {s: r[:-1] for s, r in trimmed.items()}
+    labels = {s: "/".join(trimmed[s]) if s in trimmed else s for s in specs}
+    if len(set(labels.values())) < len(labels):
         return {s: s for s in specs}
-    return short
+    return labels
 
 
 def _pct(v: float | None, digits: int = 0) -> str:

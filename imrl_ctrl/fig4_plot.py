@@ -113,7 +113,8 @@ def write_fig4(
     unseen_foods = list(dict.fromkeys(c.food for c in cells if c.group == "unseen"))
     afs_cells = [c for c in cells if c.group == "afs"]
 
-    fig = plt.figure(figsize=(max(12.0, 1.1 * len(compared) * (len(unseen_bowls) + len(unseen_foods) + 1)), 9.0))
+    gen_bars = len(compared) * (len(unseen_bowls) + len(unseen_foods) + 1)
+    fig = plt.figure(figsize=(min(20.0, max(12.0, 0.3 * gen_bars + 6.0)), 9.5))
     grid = fig.add_gridspec(2, 3, height_ratios=(1.0, 1.05))
     ax_sur, ax_sfr, ax_afs = (fig.add_subplot(grid[0, i]) for i in range(3))
     ax_gen, ax_abl = fig.add_subplot(grid[1, :2]), fig.add_subplot(grid[1, 2])
@@ -171,7 +172,7 @@ def write_fig4(
             series(ablated, lambda p: [pool(select(g, p)) for g in groups]), "SUR [% of scoops]",
         )  # fmt: skip
         ax_abl.set_title("(e) ablations", fontsize=10)
-        ax_abl.legend(fontsize=7, loc="lower right")
+        ax_abl.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     else:
         _note(ax_abl, "no ablations in this evaluation\n(imrl-eval --ablation SPEC ...)")
 

@@ -262,6 +262,19 @@ def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
     assert path.stat().st_size > 10_000 and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_policy_labels_tell_a_sweeps_runs_apart_by_their_variant() -> None:
+    from imrl_ctrl.eval_report import policy_labels
+
+    assert policy_labels(["bundled", "runs/a/bc/policy"]) == {"bundled": "bundled", "runs/a/bc/policy": "policy"}
+    f = "runs/fig4"
+    runs = [f"{f}/imrl/seed-0/bc/policy", f"{f}/vis/seed-0/policy", "expert"]
+    assert list(policy_labels(runs).values()) == ["imrl", "vis", "expert"]
+    seeds = [f"{f}/imrl/seed-0/bc/policy", f"{f}/imrl/seed-1/bc/policy"]
+    assert list(policy_labels(seeds).values()) == ["imrl/seed-0", "imrl/seed-1"]
+    assert list(policy_labels(["a/x/policy", "b/x/policy"]).values()) == ["a", "b"]
+    assert len(set(policy_labels(["x/policy", "x/bc/policy", "policy"]).values())) == 3  # never two alike
+
+
 def test_fig4_pools_each_panel_over_its_cells_and_draws_every_panel(tmp_path: Path) -> None:
     from imrl_ctrl.fig4_plot import Pooled, pool, write_fig4
     from imrl_ctrl.stats import wilson_interval

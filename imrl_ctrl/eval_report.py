@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import statistics
 import textwrap
 from collections.abc import Iterable, Sequence
@@ -238,7 +237,12 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
     if len(set(short.values())) == len(short):
         return short
     paths = {s: Path(s).parts for s in specs if len(Path(s).parts) > 1}
-    lead = len(os.path.commonprefix(list(paths.values()))) if len(paths) > 1 else 0
+    lead = 0  # the leading folders every path shares
+    if len(paths) > 1:
+        for parts in zip(*paths.values(), strict=False):
+            if len(set(parts)) > 1:
+                break
+            lead += 1
     if lead and all(len(p) > lead and p[lead].startswith("seed-") for p in paths.values()):
         lead -= 1  # the seeds of one variant: keep the variant's name
     trimmed = {}

@@ -255,7 +255,7 @@ def policy_labels(specs: Sequence[str]) -> dict[str, str]:
     if len(lasts) == 1 and all(len(r) > 1 for r in trimmed.values()):
         trimmed = {s: r[:-1] for s, r in trimmed.items()}
     labels = {s: "/".join(trimmed[s]) if s in trimmed else s for s in specs}
-    if len(set(labels.values())) < len(labels):
+    if len(set(labels.values())) < len(labels) or "" in labels.values():
         return {s: s for s in specs}
     return labels
 

@@ -139,6 +139,27 @@ def _set_args(pairs: dict[str, Any]) -> list[str]:
     return out
 
 
+def select_variants(cfg: SweepConfig, names: list[str]) -> SweepConfig:
+    """The sweep with only the variants ``names`` (kept in the config's order, their run folders
+    unchanged, so a later full sweep keeps them) and only the selected ``eval.ablations``.
+    ConfigError for a name that is no variant, or ablations selected without the reference (the
+    config's first variant)."""
+    known = [v.name for v in cfg.variants]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"--variants {' '.join(unknown)}: no such variant; the config's are {', '.join(known)}")
+    variants = [v for v in cfg.variants if v.name in names]
+    if cfg.eval is None:
+        return cfg.model_copy(update={"variants": variants})
+    ablations = [a for a in cfg.eval.ablations if a in names]
+    if ablations and known[0] not in names:
+        raise ConfigError(
+            f"--variants {' '.join(ablations)}: ablations of {known[0]} (the reference), which is not selected; "
+            f"add {known[0]} or leave the ablations out"
+        )
+    return cfg.model_copy(update={"variants": variants, "eval": cfg.eval.model_copy(update={"ablations": ablations})})
+
+
 def plan_runs(cfg: SweepConfig, out: Path) -> list[TrainRun]:
     """Every (variant, seed) in config order, variant-major."""
     runs = []

@@ -1,14 +1,17 @@
 """``imrl-sweep``: train a list of policy variants x seeds as tasks, then evaluate them.
 
-imrl-sweep CONFIG [--out DIR] [--engine local|ray] [--ray-address ADDR] [--workers N] [--train-only]
+imrl-sweep CONFIG [--out DIR] [--variants NAME ...] [--engine local|ray] [--ray-address ADDR] [--workers N]
+           [--train-only]
 
 CONFIG: a name in configs/sweep/ or a YAML path (:mod:`imrl_ctrl.sweep`). Every (variant, seed) is
 one training task (``--engine ray``: a Ray task that asks for a GPU where the cluster has one, and
 runs on CPU otherwise) writing ``OUT/VARIANT/seed-SEED`` as imrl-train does; a finished run is
-kept, never redone. Then imrl-eval evaluates every run's policy (and the config's ``eval.policies``)
-on the same engine into ``OUT/eval``, and ``OUT/sweep.json`` lists the runs. Exit 0 when every run
-trained and the evaluation finished, 2 for usage/config errors (a run that fails is reported once,
-with its log), 130 on Ctrl-C (finished runs are kept); otherwise imrl-eval's exit code.
+kept, never redone (``--variants`` trains and evaluates only the variants named: the same
+folders, so the whole sweep later keeps them). Then imrl-eval evaluates every run's policy (and the
+config's ``eval.policies``) on the same engine into ``OUT/eval``, and ``OUT/sweep.json`` lists the
+runs. Exit 0 when every run trained and the evaluation finished, 2 for usage/config errors (a run
+that fails is reported once, with its log), 130 on Ctrl-C (finished runs are kept); otherwise
+imrl-eval's exit code.
 """
 
 from __future__ import annotations
@@ -21,7 +24,16 @@ from pathlib import Path
 
 from imrl_ctrl.config import ConfigError, load_yaml, parse_model
 from imrl_ctrl.engine import Engine, Resources, add_engine_args, engine_from_args, init_worker, run_tasks, session
-from imrl_ctrl.sweep import SweepConfig, SweepEvalConfig, TrainResult, TrainRun, plan_runs, sweep_config_path, train_run
+from imrl_ctrl.sweep import (
+    SweepConfig,
+    SweepEvalConfig,
+    TrainResult,
+    TrainRun,
+    plan_runs,
+    select_variants,
+    sweep_config_path,
+    train_run,
+)
 
 TRAIN_RESOURCES = Resources(num_cpus=1.0, num_gpus=1.0)  # the GPU only where the cluster has one
 
@@ -31,6 +43,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", metavar="CONFIG", help="a name in configs/sweep/ or a YAML path")
     p.add_argument("--out", type=Path, metavar="DIR", help="output root (default: the config's out)")
     p.add_argument("--train-only", action="store_true", help="train the runs, do not evaluate them")
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        metavar="NAME",
+        help="only these of the config's variants (their folders as in the whole sweep, which later keeps them)",
+    )
     add_engine_args(p, "training runs (and episodes)")
     return p
 
@@ -72,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         if not path.is_file():
             raise ConfigError(f"sweep config {path} does not exist; shipped: configs/sweep/tiny.yaml")
         cfg = parse_model(SweepConfig, load_yaml(path), str(path))
+        cfg = select_variants(cfg, args.variants) if args.variants else cfg
         out = args.out or Path(cfg.out)
         engine: Engine = engine_from_args(args, args.workers)
         out.mkdir(parents=True, exist_ok=True)

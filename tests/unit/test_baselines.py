@@ -64,6 +64,29 @@ def test_the_sweeps_ablations_go_to_imrl_eval_after_the_other_policies() -> None
             parse_model(SweepConfig, {**data, "eval": {**data["eval"], "ablations": stray}}, "test")
 
 
+def test_a_sweep_narrowed_to_some_variants_keeps_their_folders_and_only_their_ablations() -> None:
+    """select_variants (imrl-sweep --variants): the named variants in the config's order, in the same
+    run folders as the whole sweep; only the selected ablations; a typo, or ablations without the
+    reference, is a clear ConfigError."""
+    from imrl_ctrl.config import ConfigError
+    from imrl_ctrl.sweep import plan_runs, select_variants
+
+    sweep = SweepConfig.model_validate(read_yaml(CONFIG_ROOT / "sweep" / "fig4.yaml")[1])
+    whole = {r.variant: r.folder for r in plan_runs(sweep, Path("out"))}
+    some = select_variants(sweep, ["vis", "imrl", "no_temporal"])
+    assert [v.name for v in some.variants] == ["imrl", "vis", "no_temporal"]
+    assert some.eval is not None and some.eval.ablations == ["no_temporal"]
+    assert some.eval.policies == ["bundled", "expert"]
+    assert {r.variant: r.folder for r in plan_runs(some, Path("out"))} == {
+        k: whole[k] for k in ("imrl", "vis", "no_temporal")}  # fmt: skip
+    rows = select_variants(sweep, ["imrl", "imagenet_frozen", "scone_like", "vis"])
+    assert rows.eval is not None and rows.eval.ablations == []
+    with pytest.raises(ConfigError, match="no_such_variant: no such variant; the config's are imrl, "):
+        select_variants(sweep, ["imrl", "no_such_variant"])
+    with pytest.raises(ConfigError, match=r"ablations of imrl \(the reference\), which is not selected"):
+        select_variants(sweep, ["scone_like", "no_geometric"])
+
+
 def test_resampling_keeps_the_course_and_its_ends() -> None:
     x = np.array([[0.0, 1.0], [1.0, 3.0], [2.0, 5.0]])
     r = resample(x, 5)

@@ -87,6 +87,18 @@ def test_a_sweep_narrowed_to_some_variants_keeps_their_folders_and_only_their_ab
         select_variants(sweep, ["scone_like", "no_geometric"])
 
 
+def test_imrl_sweep_with_a_variant_it_lacks_exits_2_naming_it_and_creates_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from imrl_ctrl.cli.sweep import main
+
+    out = tmp_path / "sweep"
+    assert main(["fig4", "--variants", "imrl", "imrl_typo", "--out", str(out), "--train-only"]) == 2
+    err = capsys.readouterr().err
+    assert "imrl-sweep: error: --variants imrl_typo: no such variant" in err and "no_geometric" in err
+    assert not out.exists()
+
+
 def test_resampling_keeps_the_course_and_its_ends() -> None:
     x = np.array([[0.0, 1.0], [1.0, 3.0], [2.0, 5.0]])
     r = resample(x, 5)

@@ -11,6 +11,9 @@ baselines, the expert) against it in the others.
 - (e) ablations: SUR on seen, unseen and the AFS run's scoops, pooled, the reference against its
   ablations.
 
+Only the panels the evaluation has data for are drawn, each as wide as in the full figure: an
+``imrl-eval --only unseen`` draws (d) alone, and (e) needs ablations.
+
 A pooled rate is the successes over the scoops of its cells' finished episodes (a scoop an episode
 never ran is a failure, as in the tables), its interval Wilson's on that count: the cells share
 nothing but the policy, so the scoops are independent.
@@ -80,6 +83,21 @@ def _note(ax: Any, text: str) -> None:
     ax.set_yticks([])
 
 
+def fig4_panels(cells: Sequence[CellStats], ablations: Sequence[str]) -> list[str]:
+    """The panels fig4.png draws for these cells, of "a"-"e": only those with data ((e) only with
+    ablations among the cells' policies); an evaluation limited with ``--only`` draws fewer."""
+    groups = {c.group for c in cells}
+    policies = {c.policy for c in cells}
+    has = {
+        "a": "seen" in groups,
+        "b": "seen" in groups,
+        "c": bool(groups & {"seen", "afs"}),
+        "d": "unseen" in groups,
+        "e": bool(groups) and any(a in policies for a in ablations),
+    }
+    return [k for k, v in has.items() if v]
+
+
 def write_fig4(
     cells: Sequence[CellStats],
     policies: Sequence[str],
@@ -113,23 +131,34 @@ def write_fig4(
     unseen_foods = list(dict.fromkeys(c.food for c in cells if c.group == "unseen"))
     afs_cells = [c for c in cells if c.group == "afs"]
 
+    present = fig4_panels(cells, ablations)
     gen_bars = len(compared) * (len(unseen_bowls) + len(unseen_foods) + 1)
-    fig = plt.figure(figsize=(min(20.0, max(12.0, 0.3 * gen_bars + 6.0)), 9.5))
-    grid = fig.add_gridspec(2, 3, height_ratios=(1.0, 1.05))
-    ax_sur, ax_sfr, ax_afs = (fig.add_subplot(grid[0, i]) for i in range(3))
-    ax_gen, ax_abl = fig.add_subplot(grid[1, :2]), fig.add_subplot(grid[1, 2])
+    rows = [r for r in (("a", "b", "c"), ("d", "e")) if any(k in present for k in r)]
+    weight = {"a": 1.0, "b": 1.0, "c": 1.0, "d": 2.0, "e": 1.0}  # (d) is as wide as two
+    # every panel as wide as in the full figure: the figure is as wide as its widest row, and a
+    # shorter row is padded on the right
+    span = max((sum(weight[k] for k in r if k in present) for r in rows), default=3.0)
+    full = max(12.0, 0.3 * gen_bars + 6.0) if "d" in present else 12.0
+    fig = plt.figure(figsize=(max(min(20.0, full * span / 3.0), 7.0), 1.0 + 4.25 * max(len(rows), 1)))
+    axes: dict[str, Any] = {}
+    outer = fig.add_gridspec(max(len(rows), 1), 1)
+    for i, r in enumerate(rows):
+        keys = [k for k in r if k in present]
+        ratios = [weight[k] for k in keys]
+        pad = span - sum(ratios)
+        inner = outer[i].subgridspec(1, len(keys) + (pad > 0), width_ratios=ratios + ([pad] if pad > 0 else []))
+        axes.update({k: fig.add_subplot(inner[0, j]) for j, k in enumerate(keys)})
+    if not rows:
+        _note(fig.add_subplot(outer[0]), "no conditions in this evaluation")
 
     if seen_foods:
-        for ax, count, name in ((ax_sur, "successes", "SUR"), (ax_sfr, "failures", "SFR")):
+        for ax, count, name in ((axes["a"], "successes", "SUR"), (axes["b"], "failures", "SFR")):
 
             def per_food(p: str, count: str = count) -> list[Pooled]:
                 return [pool(select("seen", p, food=f), count) for f in seen_foods]
 
             _bars(ax, seen_foods, series(compared, per_food), f"{name} [% of scoops]")
             ax.set_title(f"({'a' if name == 'SUR' else 'b'}) seen bowl: {name} per food", fontsize=10)
-    else:
-        for ax in (ax_sur, ax_sfr):
-            _note(ax, "no seen conditions in this evaluation")
 
     def afs_values(p: str) -> list[Pooled]:
         out = []
@@ -143,12 +172,12 @@ def write_fig4(
     if afs_cells:
         afs_ticks.append(f"{afs_cells[0].food}: {afs_cells[0].scoops_per_episode} scoops (total)")
     if afs_ticks:
+        ax_afs = axes["c"]
         _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", whiskers=False)
         ax_afs.set_title("(c) amount of food scooped", fontsize=10)
-    else:
-        _note(ax_afs, "no seen or AFS conditions in this evaluation")
 
     if unseen_bowls:
+        ax_gen = axes["d"]
         gen_ticks = [*unseen_bowls, *unseen_foods, "all unseen"]
 
         def gen_values(p: str) -> list[Pooled]:
@@ -162,10 +191,9 @@ def write_fig4(
         ax_gen.set_title(
             "(d) generalization: unseen bowls (over their foods), unseen foods (over the bowls)", fontsize=10
         )
-    else:
-        _note(ax_gen, "no unseen conditions in this evaluation")
 
-    if ablated:
+    if "e" in present:
+        ax_abl = axes["e"]
         groups = [g for g in ("seen", "unseen", "afs") if any(c.group == g for c in cells)]
         _bars(
             ax_abl, [{"afs": "AFS run's scoops"}.get(g, g) for g in groups],
@@ -173,14 +201,13 @@ def write_fig4(
         )  # fmt: skip
         ax_abl.set_title("(e) ablations", fontsize=10)
         ax_abl.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
-    else:
-        _note(ax_abl, "no ablations in this evaluation\n(imrl-eval --ablation SPEC ...)")
 
     handles = [plt.Rectangle((0, 0), 1, 1, color=color[p]) for p in compared]
+    h = fig.get_figheight()  # the title and the legend take the top inch, whatever the rows
     fig.legend(handles, [labels[p] for p in compared], title="policy", loc="upper center",
-               bbox_to_anchor=(0.5, 0.95), ncol=min(len(compared), 6))  # fmt: skip
+               bbox_to_anchor=(0.5, 1.0 - 0.45 / h), ncol=min(len(compared), 6))  # fmt: skip
     fig.suptitle(title)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.95 / h))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

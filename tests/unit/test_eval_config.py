@@ -307,6 +307,32 @@ def test_fig4_pools_each_panel_over_its_cells_and_draws_every_panel(tmp_path: Pa
         assert path.stat().st_size > 10_000 and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_fig4_draws_only_the_panels_its_groups_have_data_for(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from imrl_ctrl.fig4_plot import fig4_panels, write_fig4
+
+    conds = conditions(_cfg())
+    pols = ["bundled", "vis", "no_temporal"]
+    recs = [_record(c, p, 0, [_scoop(k, "success", 0.01) for k in range(c.scoops)]) for c in conds for p in pols]
+    cells = aggregate(conds, pols, recs)
+    unseen = [c for c in cells if c.group == "unseen"]
+    afs = [c for c in cells if c.group == "afs"]
+    assert fig4_panels(cells, ["no_temporal"]) == ["a", "b", "c", "d", "e"]
+    assert fig4_panels(cells, []) == ["a", "b", "c", "d"]
+    assert fig4_panels(unseen, []) == ["d"]  # imrl-eval --only unseen: the generalization panel alone
+    assert fig4_panels(unseen, ["no_temporal"]) == ["d", "e"]
+    assert fig4_panels(afs, ["nobody"]) == ["c"]
+    assert fig4_panels([], ["no_temporal"]) == []
+    sizes = {}
+    for name, sub in (("all", cells), ("unseen", unseen), ("afs", afs), ("none", [])):
+        path = write_fig4(sub, pols, ["no_temporal"], {p: p for p in pols}, tmp_path / f"{name}.png", name)
+        with Image.open(path) as im:
+            sizes[name] = im.size
+    assert sizes["unseen"][1] < sizes["all"][1]  # one row of panels, not two
+    assert sizes["afs"][0] < sizes["all"][0]
+
+
 # --- the episode store ---------------------------------------------------------------------------------
 
 

@@ -10,7 +10,18 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-EncoderKind = Literal["efficientnet_lite0", "resnet18", "resnet50", "small_cnn"]
+EncoderKind = Literal[
+    "efficientnet_lite0",
+    "resnet18",
+    "resnet50",
+    "dinov2_vits14",
+    "dinov2_vitb14",
+    "dinov2_vitl14",
+    "dinov2_vits14_reg",
+    "dinov2_vitb14_reg",
+    "dinov2_vitl14_reg",
+    "small_cnn",
+]
 
 
 class _Strict(BaseModel):
@@ -19,7 +30,7 @@ class _Strict(BaseModel):
 
 class EncoderConfig(_Strict):
     kind: EncoderKind = "efficientnet_lite0"
-    weights_path: str | None = Field(default=None, description="ImageNet weights of resnet18/50 (a local file)")
+    weights_path: str | None = Field(default=None, description="weights of resnet18/50 or a dinov2 kind (a local file)")
     fine_tune: bool = True
     input_size_px: int = Field(default=96, ge=32, le=512)
 

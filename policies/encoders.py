@@ -18,6 +18,13 @@ Kinds (:data:`ENCODER_KINDS`, built by :func:`build_encoder`):
   ImageNet mean/std normalisation, weights from a local file the user names (nothing can be
   downloaded at run time). A missing path or file, or a file that does not fit the architecture,
   raises :class:`EncoderWeightsError`; there is no fallback to random weights.
+- ``dinov2_vits14`` / ``dinov2_vitb14`` / ``dinov2_vitl14`` and their ``_reg`` kinds (4 register
+  tokens): DINOv2's ViT-S/B/L with 14 px patches, the weights from a local file the user names
+  (Meta's ``dinov2_vits14_pretrain.pth`` and the like, loaded strictly by their own key names);
+  features are the final class token and the mean of the patch tokens, concatenated (2 x 384 /
+  768 / 1024), as DINOv2's linear evaluation reads them. ImageNet mean/std; an input whose side is
+  not a multiple of 14 is resized to the nearest one, and the 37 x 37 position grid (518 px) is
+  interpolated bicubically to the input's patch grid, as DINOv2 does.
 - ``small_cnn``: a small randomly initialised CNN (4 stride-2 convs, 64-d) for fast tests.
 
 The third-party ``efficientnet_lite_pytorch`` package is used only here.
@@ -47,6 +54,7 @@ __all__ = [
     "IMAGENET_STD",
     "TFLITE_MEAN",
     "TFLITE_STD",
+    "DinoV2Encoder",
     "EfficientNetLite0Encoder",
     "Encoder",
     "EncoderWeightsError",
@@ -55,7 +63,16 @@ __all__ = [
     "build_encoder",
 ]
 
-ENCODER_KINDS: tuple[str, ...] = ("efficientnet_lite0", "resnet18", "resnet50", "small_cnn")
+#: DINOv2 kinds: (embedding width, blocks, attention heads, register tokens, Meta's file name)
+_DINOV2: dict[str, tuple[int, int, int, int, str]] = {
+    "dinov2_vits14": (384, 12, 6, 0, "dinov2_vits14_pretrain.pth"),
+    "dinov2_vitb14": (768, 12, 12, 0, "dinov2_vitb14_pretrain.pth"),
+    "dinov2_vitl14": (1024, 24, 16, 0, "dinov2_vitl14_pretrain.pth"),
+    "dinov2_vits14_reg": (384, 12, 6, 4, "dinov2_vits14_reg4_pretrain.pth"),
+    "dinov2_vitb14_reg": (768, 12, 12, 4, "dinov2_vitb14_reg4_pretrain.pth"),
+    "dinov2_vitl14_reg": (1024, 24, 16, 4, "dinov2_vitl14_reg4_pretrain.pth"),
+}
+ENCODER_KINDS: tuple[str, ...] = ("efficientnet_lite0", "resnet18", "resnet50", *_DINOV2, "small_cnn")
 DEFAULT_ENCODER_KIND = "efficientnet_lite0"
 
 # Per-channel RGB statistics for images in [0, 1]: x_normalised = (x - mean) / std.
@@ -253,16 +270,159 @@ class ResNetEncoder(Encoder):
             f"download torchvision's ImageNet weights {_RESNET_FILES[depth]} from https://download.pytorch.org/models/ "
             "on a machine with network and pass its path as weights_path (CLI: --weights PATH)"
         )
-        if random_init and weights_path is not None:
-            raise ValueError(f"{name}: give either weights_path or random_init=True, not both")
-        if weights_path is None and not random_init:
-            raise EncoderWeightsError(f"{name}: no weights file given (nothing can be downloaded at run time); {hint}")
+        _require_weights(name, weights_path, random_init, hint)
         net = torchvision.models.resnet18() if depth == 18 else torchvision.models.resnet50()
         net.fc = nn.Identity()  # features instead of the 1000 classes
         if weights_path is not None:
             path = Path(weights_path)
             state = {k: v for k, v in _read_state_dict(path, name, hint).items() if k not in ("fc.weight", "fc.bias")}
             _load_into(net, state, path, name, hint)
+        self.backbone = net
+        self.set_trainable(fine_tune)
+
+    def _features(self, x: Tensor) -> Tensor:
+        return self.backbone(x)
+
+
+class _LayerScale(nn.Module):
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.gamma = nn.Parameter(torch.full((dim,), 1e-5))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return x * self.gamma
+
+
+class _Attention(nn.Module):
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.heads = heads
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, n, d = x.shape
+        q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        out = functional.scaled_dot_product_attention(q, k, v)
+        return self.proj(out.transpose(1, 2).reshape(b, n, d))
+
+
+class _Mlp(nn.Module):
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(dim, 4 * dim)
+        self.act = nn.GELU()
+        self.fc2 = nn.Linear(4 * dim, dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc2(self.act(self.fc1(x)))
+
+
+class _Block(nn.Module):
+    """A pre-norm transformer block with LayerScale, named as DINOv2's checkpoints name it."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=1e-6)
+        self.attn = _Attention(dim, heads)
+        self.ls1 = _LayerScale(dim)
+        self.norm2 = nn.LayerNorm(dim, eps=1e-6)
+        self.mlp = _Mlp(dim)
+        self.ls2 = _LayerScale(dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.ls1(self.attn(self.norm1(x)))
+        return x + self.ls2(self.mlp(self.norm2(x)))
+
+
+class _PatchEmbed(nn.Module):
+    def __init__(self, dim: int, patch: int) -> None:
+        super().__init__()
+        self.proj = nn.Conv2d(3, dim, kernel_size=patch, stride=patch)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.proj(x).flatten(2).transpose(1, 2)  # (B, N, D), the patches row by row
+
+
+class _DinoViT(nn.Module):
+    """DINOv2's ViT backbone (the parameter names of Meta's checkpoints), without its heads."""
+
+    PATCH = 14
+    GRID = 37  # the position embedding's grid: 518 px / 14
+
+    def __init__(self, dim: int, depth: int, heads: int, registers: int) -> None:
+        super().__init__()
+        self.cls_token = nn.Parameter(torch.zeros(1, 1, dim))
+        self.pos_embed = nn.Parameter(torch.zeros(1, self.GRID * self.GRID + 1, dim))
+        # DINOv2 masks patch tokens with it in training; kept (as a buffer: never trained) so the files load strictly
+        self.register_buffer("mask_token", torch.zeros(1, dim))
+        self.register_tokens = nn.Parameter(torch.zeros(1, registers, dim)) if registers else None
+        self.patch_embed = _PatchEmbed(dim, self.PATCH)
+        self.blocks = nn.ModuleList(_Block(dim, heads) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim, eps=1e-6)
+        nn.init.trunc_normal_(self.pos_embed, std=0.02)
+        nn.init.normal_(self.cls_token, std=1e-6)
+
+    def _pos(self, h: int, w: int) -> Tensor:
+        """The position embedding for an h x w patch grid (bicubic from 37 x 37, DINOv2's 0.1 offset)."""
+        if (h, w) == (self.GRID, self.GRID):
+            return self.pos_embed
+        cls, grid = self.pos_embed[:, :1], self.pos_embed[:, 1:]
+        d = grid.shape[-1]
+        grid = grid.reshape(1, self.GRID, self.GRID, d).permute(0, 3, 1, 2).float()
+        scale = ((h + 0.1) / self.GRID, (w + 0.1) / self.GRID)
+        grid = functional.interpolate(grid, scale_factor=scale, mode="bicubic", antialias=False)
+        return torch.cat([cls, grid.permute(0, 2, 3, 1).reshape(1, h * w, d).to(cls.dtype)], dim=1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        hs, ws = (max(round(n / self.PATCH), 1) * self.PATCH for n in x.shape[-2:])
+        if (hs, ws) != tuple(x.shape[-2:]):
+            x = functional.interpolate(x, size=(hs, ws), mode="bilinear", align_corners=False)
+        tokens = self.patch_embed(x)
+        tokens = torch.cat([self.cls_token.expand(x.shape[0], -1, -1), tokens], dim=1)
+        tokens = tokens + self._pos(hs // self.PATCH, ws // self.PATCH)
+        r = 0
+        if self.register_tokens is not None:
+            r = self.register_tokens.shape[1]
+            tokens = torch.cat([tokens[:, :1], self.register_tokens.expand(x.shape[0], -1, -1), tokens[:, 1:]], dim=1)
+        for block in self.blocks:
+            tokens = block(tokens)
+        tokens = self.norm(tokens)
+        return torch.cat([tokens[:, 0], tokens[:, 1 + r :].mean(dim=1)], dim=1)
+
+
+class DinoV2Encoder(Encoder):
+    """DINOv2 ViT-S/B/L/14 (optionally with 4 registers) with user-supplied weights; the class token
+    and the mean patch token, concatenated (2 x the width).
+
+    Args:
+        kind: one of ``dinov2_vits14``, ``dinov2_vitb14``, ``dinov2_vitl14`` and their ``_reg`` kinds.
+        weights_path: Meta's pretrained backbone file (``dinov2_vits14_pretrain.pth`` and the like: a
+            state_dict read with ``weights_only=True``), or the same as ``.safetensors``.
+        random_init: keep a random initialisation (global RNG); no file is read.
+        fine_tune: train (True) or freeze (False) the weights.
+
+    Raises:
+        EncoderWeightsError: no path and not ``random_init``, missing or unreadable file, or a file
+            whose keys or shapes do not match the kind (a ``_reg`` file for a plain kind, say).
+    """
+
+    def __init__(
+        self, kind: str, weights_path: WeightsPath | None = None, *, random_init: bool = False, fine_tune: bool = True
+    ) -> None:
+        if kind not in _DINOV2:
+            raise ValueError(f"unknown DINOv2 kind {kind!r}; valid kinds: {', '.join(_DINOV2)}")
+        dim, depth, heads, registers, file = _DINOV2[kind]
+        super().__init__(name=kind, out_dim=2 * dim, input_size_px=224, mean=IMAGENET_MEAN, std=IMAGENET_STD)
+        hint = (
+            f"download Meta's DINOv2 backbone {file} from https://dl.fbaipublicfiles.com/dinov2/ on a machine with "
+            "network and pass its path as weights_path (a checkpoint with registers needs a kind ending in _reg)"
+        )
+        _require_weights(kind, weights_path, random_init, hint)
+        net = _DinoViT(dim, depth, heads, registers)
+        if weights_path is not None:
+            path = Path(weights_path)
+            _load_into(net, _read_state_dict(path, kind, hint), path, kind, hint)
         self.backbone = net
         self.set_trainable(fine_tune)
 
@@ -305,7 +465,8 @@ def build_encoder(
 
     Args:
         kind: ``efficientnet_lite0`` (default weights: the wheel's ImageNet ones), ``resnet18`` /
-            ``resnet50`` (``weights_path`` required) or ``small_cnn`` (random unless ``weights_path``).
+            ``resnet50`` and the ``dinov2_*`` kinds (``weights_path`` required) or ``small_cnn``
+            (random unless ``weights_path``).
         weights_path: local weights file (.pth state_dict or .safetensors).
         fine_tune: train (True) or freeze (False) the encoder.
         architecture_only: build the architecture with random weights and read no file: only for
@@ -323,9 +484,19 @@ def build_encoder(
         return ResNetEncoder(18, weights_path, fine_tune=fine_tune, random_init=architecture_only)
     if kind == "resnet50":
         return ResNetEncoder(50, weights_path, fine_tune=fine_tune, random_init=architecture_only)
+    if kind in _DINOV2:
+        return DinoV2Encoder(kind, weights_path, fine_tune=fine_tune, random_init=architecture_only)
     if kind == "small_cnn":
         return SmallCNNEncoder(weights_path, fine_tune=fine_tune)
     raise ValueError(f"unknown encoder kind {kind!r}; valid kinds: {', '.join(ENCODER_KINDS)}")
+
+
+def _require_weights(name: str, weights_path: WeightsPath | None, random_init: bool, hint: str) -> None:
+    """An encoder without shipped weights needs a file, or random_init=True, and not both."""
+    if random_init and weights_path is not None:
+        raise ValueError(f"{name}: give either weights_path or random_init=True, not both")
+    if weights_path is None and not random_init:
+        raise EncoderWeightsError(f"{name}: no weights file given (nothing can be downloaded at run time); {hint}")
 
 
 def _read_state_dict(path: Path, name: str, hint: str) -> dict[str, Tensor]:

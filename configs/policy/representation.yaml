@@ -2,7 +2,7 @@
 # IMRL's representation: all four losses on the ImageNet-pretrained EfficientNet-Lite0, fine-tuned.
 # The paper did not publish k, alpha, r, m or the lambdas; these are this project's choices.
 encoder:
-  kind: efficientnet_lite0     # efficientnet_lite0 | resnet18 | resnet50 (weights_path: a local file) | small_cnn
+  kind: efficientnet_lite0     # efficientnet_lite0 | resnet18 | resnet50 | dinov2_vit{s,b,l}14[_reg] (weights_path: a local file) | small_cnn
   weights_path: null
   fine_tune: true
   input_size_px: 96            # 96 px: ~3x faster than 128 px on CPU, as SCONE's 96 x 96 input

@@ -53,6 +53,14 @@ variants:
   #     representation.encoder.input_size_px: 128
   #     representation.optim.epochs: 0
   #     representation.encoder.fine_tune: false
+  # DINOv2 ViT-S/14 from Meta's backbone file (https://dl.fbaipublicfiles.com/dinov2/), frozen:
+  # - name: dinov2_frozen
+  #   set:
+  #     representation.encoder.kind: dinov2_vits14
+  #     representation.encoder.weights_path: /path/to/dinov2_vits14_pretrain.pth
+  #     representation.encoder.input_size_px: 98
+  #     representation.optim.epochs: 0
+  #     representation.encoder.fine_tune: false
 eval:
   config: default
   policies: [bundled, expert]       # beside the runs: the shipped checkpoint (trained on an earlier recording of

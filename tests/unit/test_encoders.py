@@ -18,6 +18,7 @@ from torch.nn import functional
 
 from policies.encoders import (
     ENCODER_KINDS,
+    DinoV2Encoder,
     EfficientNetLite0Encoder,
     Encoder,
     EncoderWeightsError,
@@ -206,6 +207,97 @@ def test_unknown_kind_lists_valid_kinds() -> None:
     assert all(kind in str(info.value) for kind in ENCODER_KINDS)
 
 
+# --- DINOv2 from a file laid out as Meta's ---------------------------------------------------------
+
+
+def meta_dinov2_state(dim: int, depth: int, registers: int = 0) -> dict[str, Tensor]:
+    """A random state_dict with the key names and shapes of Meta's DINOv2 backbone files (hub
+    ``dinov2_vit*14[_reg4]_pretrain.pth``: 518 px, 14 px patches, MLP ratio 4), written out here
+    rather than taken from the encoder, so a renamed module fails the load."""
+    g = torch.Generator().manual_seed(0)
+    shapes: dict[str, tuple[int, ...]] = {
+        "cls_token": (1, 1, dim),
+        "pos_embed": (1, 37 * 37 + 1, dim),
+        "mask_token": (1, dim),
+        "patch_embed.proj.weight": (dim, 3, 14, 14),
+        "patch_embed.proj.bias": (dim,),
+        "norm.weight": (dim,),
+        "norm.bias": (dim,),
+    }
+    if registers:
+        shapes["register_tokens"] = (1, registers, dim)
+    for i in range(depth):
+        for name, shape in (
+            ("norm1.weight", (dim,)), ("norm1.bias", (dim,)),
+            ("attn.qkv.weight", (3 * dim, dim)), ("attn.qkv.bias", (3 * dim,)),
+            ("attn.proj.weight", (dim, dim)), ("attn.proj.bias", (dim,)), ("ls1.gamma", (dim,)),
+            ("norm2.weight", (dim,)), ("norm2.bias", (dim,)),
+            ("mlp.fc1.weight", (4 * dim, dim)), ("mlp.fc1.bias", (4 * dim,)),
+            ("mlp.fc2.weight", (dim, 4 * dim)), ("mlp.fc2.bias", (dim,)), ("ls2.gamma", (dim,)),
+        ):  # fmt: skip
+            shapes[f"blocks.{i}.{name}"] = shape
+    return {k: 0.02 * torch.randn(v, generator=g) for k, v in shapes.items()}
+
+
+def test_dinov2_loads_metas_layout_and_reads_the_class_and_patch_tokens(tmp_path: Path, seeded: None) -> None:
+    state = meta_dinov2_state(384, 12)
+    path = tmp_path / "dinov2_vits14_pretrain.pth"
+    torch.save(state, path)
+    enc = build_encoder("dinov2_vits14", weights_path=path, fine_tune=False)
+    assert enc.name == "dinov2_vits14" and enc.out_dim == 768
+    for key in ("pos_embed", "blocks.11.ls2.gamma", "mask_token"):
+        torch.testing.assert_close(enc.backbone.state_dict()[key], state[key], rtol=0, atol=0)
+    with torch.no_grad():
+        out = enc(torch.rand(2, 3, 98, 98))  # 7 x 7 patches: the 37 x 37 positions interpolated
+        odd = enc(torch.rand(1, 3, 100, 90))  # not a multiple of 14: resized to 98 x 84
+    assert out.shape == (2, 768) and odd.shape == (1, 768) and torch.isfinite(out).all()
+    # the patch part of the features is the mean of the normed patch tokens: a ViT with its
+    # blocks removed leaves (patch embedding + position) normed, which is recomputed here
+    vit = enc.backbone
+    x = enc.normalize(torch.rand(1, 3, 518, 518))
+    blocks, vit.blocks = vit.blocks, nn.ModuleList()
+    with torch.no_grad():
+        got = vit(x)
+        tokens = vit.patch_embed.proj(x).flatten(2).transpose(1, 2) + state["pos_embed"][:, 1:]
+        cls = state["cls_token"][:, 0] + state["pos_embed"][:, 0]
+        want_cls = functional.layer_norm(cls, (384,), state["norm.weight"], state["norm.bias"], eps=1e-6)
+        want_patch = functional.layer_norm(tokens, (384,), state["norm.weight"], state["norm.bias"], eps=1e-6)
+    vit.blocks = blocks
+    torch.testing.assert_close(got, torch.cat([want_cls, want_patch.mean(dim=1)], dim=1), rtol=1e-4, atol=1e-5)
+
+
+def test_dinov2_attention_is_multi_head_attention(seeded: None) -> None:
+    """A block's attention is torch's MultiheadAttention with the same [q; k; v] weights."""
+    enc = DinoV2Encoder("dinov2_vits14", random_init=True)
+    attn = enc.backbone.blocks[0].attn
+    ref = nn.MultiheadAttention(384, 6, batch_first=True)
+    with torch.no_grad():
+        ref.in_proj_weight.copy_(attn.qkv.weight)
+        ref.in_proj_bias.copy_(attn.qkv.bias)
+        ref.out_proj.weight.copy_(attn.proj.weight)
+        ref.out_proj.bias.copy_(attn.proj.bias)
+        x = torch.randn(2, 17, 384)
+        torch.testing.assert_close(attn(x), ref(x, x, x, need_weights=False)[0], rtol=1e-4, atol=1e-5)
+
+
+def test_dinov2_errors_name_the_file_and_the_register_kind(tmp_path: Path, seeded: None) -> None:
+    with pytest.raises(EncoderWeightsError, match=r"dinov2_vitb14_pretrain\.pth") as info:
+        build_encoder("dinov2_vitb14")
+    assert "dl.fbaipublicfiles.com/dinov2" in str(info.value)
+    plain = tmp_path / "plain.pth"
+    torch.save(meta_dinov2_state(384, 12), plain)
+    with pytest.raises(EncoderWeightsError, match="missing keys") as info:
+        build_encoder("dinov2_vits14_reg", weights_path=plain)
+    assert "register_tokens" in str(info.value) and "_reg" in str(info.value)
+    with pytest.raises(EncoderWeightsError, match="shape mismatches"):
+        build_encoder("dinov2_vitb14", weights_path=plain)  # ViT-S weights for a ViT-B
+    reg = tmp_path / "reg.safetensors"
+    save_file(meta_dinov2_state(384, 12, registers=4), str(reg))
+    enc = build_encoder("dinov2_vits14_reg", weights_path=reg)
+    with torch.no_grad():
+        assert enc(torch.rand(1, 3, 56, 56)).shape == (1, 768)
+
+
 # --- frozen vs fine-tuned ----------------------------------------------------------------------
 
 
@@ -229,10 +321,12 @@ def make(kind: str) -> Encoder:
         return ResNetEncoder(18, random_init=True)
     if kind == "efficientnet_lite0":
         return EfficientNetLite0Encoder()
+    if kind.startswith("dinov2"):
+        return DinoV2Encoder(kind, random_init=True)
     return build_encoder(kind)
 
 
-@pytest.mark.parametrize("kind", ["resnet18", "efficientnet_lite0", "small_cnn"])
+@pytest.mark.parametrize("kind", ["resnet18", "efficientnet_lite0", "dinov2_vits14", "small_cnn"])
 def test_frozen_encoder_gets_no_grads_and_keeps_bn_stats(seeded: None, kind: str) -> None:
     enc = make(kind)
     enc.set_trainable(False)
@@ -248,7 +342,7 @@ def test_frozen_encoder_gets_no_grads_and_keeps_bn_stats(seeded: None, kind: str
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("kind", ["resnet18", "efficientnet_lite0", "small_cnn"])
+@pytest.mark.parametrize("kind", ["resnet18", "efficientnet_lite0", "dinov2_vits14_reg", "small_cnn"])
 def test_fine_tuned_encoder_gets_grads(seeded: None, kind: str) -> None:
     enc = make(kind)
     model = Head(enc).train()

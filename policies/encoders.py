@@ -364,14 +364,18 @@ class _DinoViT(nn.Module):
         nn.init.normal_(self.cls_token, std=1e-6)
 
     def _pos(self, h: int, w: int) -> Tensor:
-        """The position embedding for an h x w patch grid (bicubic from 37 x 37, DINOv2's 0.1 offset)."""
+        """The position embedding for an h x w patch grid, bicubic from 37 x 37 as DINOv2's hub models
+        do it (their register models antialiased, without the older models' 0.1 offset)."""
         if (h, w) == (self.GRID, self.GRID):
             return self.pos_embed
         cls, grid = self.pos_embed[:, :1], self.pos_embed[:, 1:]
         d = grid.shape[-1]
         grid = grid.reshape(1, self.GRID, self.GRID, d).permute(0, 3, 1, 2).float()
-        scale = ((h + 0.1) / self.GRID, (w + 0.1) / self.GRID)
-        grid = functional.interpolate(grid, scale_factor=scale, mode="bicubic", antialias=False)
+        if self.register_tokens is None:  # the first models: a scale factor with a 0.1 offset, no antialiasing
+            scale = ((h + 0.1) / self.GRID, (w + 0.1) / self.GRID)
+            grid = functional.interpolate(grid, scale_factor=scale, mode="bicubic", antialias=False)
+        else:  # the register models: the target size, antialiased
+            grid = functional.interpolate(grid, size=(h, w), mode="bicubic", antialias=True)
         return torch.cat([cls, grid.permute(0, 2, 3, 1).reshape(1, h * w, d).to(cls.dtype)], dim=1)
 
     def forward(self, x: Tensor) -> Tensor:

@@ -201,6 +201,16 @@ def test_wrapped_and_prefixed_checkpoints_get_a_hint(tmp_path: Path, seeded: Non
         build_encoder("resnet18", weights_path=prefixed)
 
 
+def test_the_configs_encoder_kinds_are_the_encoders() -> None:
+    """policies.config lists the kinds a YAML may name apart from the encoders (it imports no torch):
+    the two lists agree, in order."""
+    from typing import get_args
+
+    from policies.config import EncoderKind
+
+    assert list(get_args(EncoderKind)) == list(ENCODER_KINDS)
+
+
 def test_unknown_kind_lists_valid_kinds() -> None:
     with pytest.raises(ValueError, match="unknown encoder kind 'vit'") as info:
         build_encoder("vit")

@@ -138,7 +138,7 @@ def write_fig4(
     # every panel as wide as in the full figure: the figure is as wide as its widest row, and a
     # shorter row is padded on the right
     span = max((sum(weight[k] for k in r if k in present) for r in rows), default=3.0)
-    full = max(12.0, 0.3 * gen_bars + 6.0) if "d" in present else 12.0
+    full = max(12.0, 0.3 * gen_bars + 6.0)  # the full figure's width (12 in without unseen bars)
     fig = plt.figure(figsize=(max(min(20.0, full * span / 3.0), 7.0), 1.0 + 4.25 * max(len(rows), 1)))
     axes: dict[str, Any] = {}
     outer = fig.add_gridspec(max(len(rows), 1), 1)
@@ -151,7 +151,7 @@ def write_fig4(
     if not rows:
         _note(fig.add_subplot(outer[0]), "no conditions in this evaluation")
 
-    if seen_foods:
+    if "a" in present:
         for ax, count, name in ((axes["a"], "successes", "SUR"), (axes["b"], "failures", "SFR")):
 
             def per_food(p: str, count: str = count) -> list[Pooled]:
@@ -171,12 +171,12 @@ def write_fig4(
     afs_ticks = [f"{f} (per scoop)" for f in seen_foods]
     if afs_cells:
         afs_ticks.append(f"{afs_cells[0].food}: {afs_cells[0].scoops_per_episode} scoops (total)")
-    if afs_ticks:
+    if "c" in present:
         ax_afs = axes["c"]
         _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", whiskers=False)
         ax_afs.set_title("(c) amount of food scooped", fontsize=10)
 
-    if unseen_bowls:
+    if "d" in present:
         ax_gen = axes["d"]
         gen_ticks = [*unseen_bowls, *unseen_foods, "all unseen"]
 

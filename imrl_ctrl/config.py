@@ -310,6 +310,12 @@ class RtdeConfig(_Strict):
     watchdog_hz: float = Field(
         default=10.0, gt=0.0, description="the robot-side watchdog stops the script below this input rate [Hz]"
     )
+    ready_timeout_s: float = Field(
+        default=2.0,
+        gt=0.0,
+        le=30.0,
+        description="connect and recovery wait this long for the state to show the script playing and no stop [s]",
+    )
     state_timeout_s: float = Field(
         default=0.05,
         gt=0.0,

@@ -14,6 +14,9 @@ watchdog_hz: 10
 # reconnects on its own; a robot whose state stops advancing for this long (25 periods) is a lost
 # connection: the backend faults, the layer stops (30 ms tripped once on this loaded 2-core VM)
 state_timeout_s: 0.05
+# connect and protective-stop recovery wait this long for our receive stream to show the script
+# playing (it lags the control interface's own by a packet or more under load), then refuse
+ready_timeout_s: 2.0
 # a learned policy's frames: none, or ursim (imrl-ursim's frame port on host; a RealSense source
 # would be a third kind, see imrl_ctrl/camera.py); a frame older than max_frame_age_s stops the run
 camera: none

@@ -105,8 +105,7 @@ class RtdeBackend:
             self.close()
             raise BackendError(f"cannot connect to the UR controller at {host}: {err}") from None
         self.connect_s = time.perf_counter() - t0
-        st = self.status()
-        why = st.fault() or ("protective stop" if st.safety_status_bits & SAFETY_BIT_PROTECTIVE else None)
+        why = self._wait_ready(self.cfg.ready_timeout_s, kick=False)
         if why is not None:
             self.close()
             raise BackendError(f"the robot at {host} is not ready: {why}")
@@ -252,13 +251,39 @@ class RtdeBackend:
             self.streaming = False
 
     def recover_protective_stop(self) -> None:
-        """Unlock a protective stop on the dashboard and restart the control script."""
+        """Unlock a protective stop on the dashboard and restart the control script; return once the
+        state shows the robot ready (``_wait_ready``), or raise a ``BackendError`` naming what still
+        stands after the config's ``ready_timeout_s``."""
         if self.dashboard is None or self.rtde_c is None:
             raise BackendError("not connected")
-        self.dashboard.unlockProtectiveStop()
+        try:
+            self.dashboard.unlockProtectiveStop()
+        except RuntimeError as err:  # the dashboard's "Cannot unlock protective stop": an e-stop, or no stop
+            st = self.status()
+            raise BackendError(f"cannot recover: {err} ({st.fault() or 'no protective stop to unlock'})") from None
         self.rtde_c.reuploadScript()
         self.stopped_reason = None
         self._arm_watchdog()  # a new script: its watchdog is armed again
+        why = self._wait_ready(self.cfg.ready_timeout_s, kick=True)
+        if why is not None:
+            raise BackendError(f"the robot did not recover from the protective stop: {why}")
+
+    def _wait_ready(self, timeout_s: float, kick: bool) -> str | None:
+        """Wait until the receive interface reports the robot ready (the script playing, no stop or
+        fault) and return None, or return what still stands after ``timeout_s``. The control
+        interface starts its script and sees it running on its own receive stream; ours lags it by a
+        packet or more under load. ``kick`` feeds an armed watchdog while waiting."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status()
+            why = "protective stop" if st.safety_status_bits & SAFETY_BIT_PROTECTIVE else st.fault()
+            if why is None:
+                return None
+            if time.monotonic() > deadline:
+                return f"{why} (after waiting {timeout_s} s)"
+            if kick:
+                self.rtde_c.kickWatchdog()
+            time.sleep(0.005)
 
 
 def open_rtde_backend(cfg: RtdeConfig, start_q: FloatArray | None = None) -> tuple[RtdeBackend, None]:

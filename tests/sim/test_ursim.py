@@ -172,7 +172,13 @@ def test_the_backend_reads_commands_and_names_each_fault(ursim: Ursim) -> None:
         b.stop("again")  # idempotent
         assert b.stopped_reason == "test"
         b.recover_protective_stop()
-        assert b.read_state().fault is None
+        st = b.read_state()  # recovery returns once the receive interface shows the script playing
+        assert st.fault is None and not st.protective_stop
+        with ursim.control() as ctl:
+            ctl.call("emergency_stop")
+        time.sleep(0.05)
+        with pytest.raises(BackendError, match=r"cannot recover: .*emergency stop"):
+            b.recover_protective_stop()  # an e-stop is not unlocked on the dashboard
         with ursim.control() as ctl:
             ctl.call("drop_connection")
         time.sleep(0.1)
@@ -360,8 +366,10 @@ def test_imrl_run_over_rtde_and_its_usage_errors(tmp_path: Path, capsys: pytest.
         # not at the start pose: refused, with the way out named
         assert run_main([*base, "--out", str(tmp_path / "a")]) == 1
         assert "--move-home" in capsys.readouterr().err
-        assert run_main([*base, "--move-home", "--out", str(tmp_path / "b")]) == 0
-        summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+        rc = run_main([*base, "--move-home", "--out", str(tmp_path / "b")])
+        out = tmp_path / "b" / "summary.json"
+        summary = json.loads(out.read_text()) if out.exists() else {}
+        assert rc == 0, (capsys.readouterr().err[-2000:], summary.get("fault"), summary.get("executor_state"))
         assert summary["scoops_run"] == 1 and summary["executor_state"] == "STOPPED"
     assert run_main(["--backend", "ur", "--scoops", "1"]) == 2  # the bundled policy needs frames
     assert "camera" in capsys.readouterr().err

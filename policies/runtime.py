@@ -70,10 +70,10 @@ STALL_LAG_M = 0.005
 #: bc.model.fallback_scoop: the fallback is taken only where it ends within this x the policy's max_steps:
 #: later it runs into the run's scoop timeout (12 s against the bundled policy's 8.5 s of max_steps)
 FALLBACK_END_FACTOR = 1.3
-#: below the rim the tip stays this far inside the estimated wall: the dish's half width (16.5 mm)
-#: and a little [m]
-WALL_CLEARANCE_M = 0.02
-#: where the dish's back is no higher than this over the rim (its 7 mm wall and a margin), it stays
+#: below the rim the tip stays this far inside the estimated wall: the dish's half width (20.5 mm)
+#: and 3.5 mm [m]
+WALL_CLEARANCE_M = 0.024
+#: where the dish's back is no higher than this over the rim (its 10 mm wall and a margin), it stays
 #: this far inside the estimated wall: the demonstrations' backs do (at least 9.9 mm in the seen
 #: bowl, at any height up to 15 mm over the rim) [m]
 BACK_RIM_MARGIN_M = 0.015

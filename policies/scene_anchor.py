@@ -72,7 +72,7 @@ HEADING_OFFSETS_DEG = (45.0, 25.0, 65.0, 85.0)  # drag headings off the radial l
 SWEEP_BEHIND_M, SWEEP_AHEAD_M = 0.020, 0.025  # the dish sweeps this far behind and ahead of the anchor [m]
 SWEEP_HALF_WIDTH_M = 0.015  # ... within this of that segment [m]
 HEADING_ROOM_BEHIND_M, HEADING_ROOM_AHEAD_M = 0.045, 0.035  # the free chord a heading needs (the expert's) [m]
-DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
+DISH_HALF_WIDTH_M = 0.0225  # half the dish's width plus 2 mm [m]
 HEADING_MARGIN = 0.05  # a heading later in the tie order must sweep this much more food to win
 
 

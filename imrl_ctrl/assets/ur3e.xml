@@ -76,7 +76,7 @@
                   <!--
                     Spoon: handle along tool0 z (spoon frame = tool0 frame), dish at its end in body
                     spoon_dish: bottom surface at x = 0, bottom normal +x ("spoon up"), forward +z.
-                    Dish inside 43 x 30 x 7.5 mm (9.7 ml); front lip 3.5 mm high so food slides in.
+                    Dish inside 43 x 38 x 9.5 mm (15.5 ml, a tablespoon); front lip 3.5 mm high so food slides in.
                   -->
                   <body name="spoon" pos="0 0 0.0921" gravcomp="1">
                     <inertial pos="0 0 0.08" mass="0.06" diaginertia="0.0001 0.0001 0.00001"/>
@@ -86,13 +86,13 @@
                          angled feeding spoons: with the handle 50 deg below horizontal it is level,
                          and the handle clears the bowl's rim while the dish is deep in the food -->
                     <body name="spoon_dish" pos="0 0 0.126" quat="0.9063077870366499 0 0.42261826174069944 0">
-                      <geom name="spoon_bottom" class="spoon" size="0.00075 0.0165 0.0215" pos="-0.00075 0 0.0215"/>
-                      <geom name="spoon_back" class="spoon" size="0.004 0.0165 0.00075" pos="0.0035 0 -0.00075"/>
-                      <geom name="spoon_left" class="spoon" size="0.004 0.00075 0.0215" pos="0.0035 0.01575 0.0215"/>
-                      <geom name="spoon_right" class="spoon" size="0.004 0.00075 0.0215" pos="0.0035 -0.01575 0.0215"/>
-                      <geom name="spoon_lip" class="spoon" size="0.002 0.0165 0.00075" pos="0.0015 0 0.04375"/>
+                      <geom name="spoon_bottom" class="spoon" size="0.00075 0.0205 0.0215" pos="-0.00075 0 0.0215"/>
+                      <geom name="spoon_back" class="spoon" size="0.005 0.0205 0.00075" pos="0.0045 0 -0.00075"/>
+                      <geom name="spoon_left" class="spoon" size="0.005 0.00075 0.0215" pos="0.0045 0.01975 0.0215"/>
+                      <geom name="spoon_right" class="spoon" size="0.005 0.00075 0.0215" pos="0.0045 -0.01975 0.0215"/>
+                      <geom name="spoon_lip" class="spoon" size="0.002 0.0205 0.00075" pos="0.0015 0 0.04375"/>
                       <site name="spoon_tip" pos="0 0 0.0445" size="0.003" rgba="0 1 0 1" group="4"/>
-                      <site name="spoon_dish_center" pos="0.0035 0 0.0215" size="0.003" rgba="0 0 1 1" group="4"/>
+                      <site name="spoon_dish_center" pos="0.00475 0 0.0215" size="0.003" rgba="0 0 1 1" group="4"/>
                     </body>
                     <camera name="wrist_cam" pos="0.05 0 0.0" xyaxes="0 1 0 0.972 0 0.233" fovy="70"/>
                   </body>

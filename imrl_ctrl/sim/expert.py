@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from imrl_ctrl.sim.bowls import BowlGeometry
 from imrl_ctrl.sim.planning import chord, food_grid, heading, room_along, spoon_clearance, tip_params, tip_pose
 from imrl_ctrl.sim.privileged import SimPrivileged
-from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, T_TOOL0_TIP, IKError, ik_closest
+from imrl_ctrl.sim.robot import DISH_TIP_FROM_BACK_M, SPOON_DISH_HALF_WIDTH_M, T_TOOL0_TIP, IKError, ik_closest
 from imrl_ctrl.types import JointTarget, Observation, frozen_array
 from policies.geometry import EmptyMaskError, ScoopPoint, scoop_point
 from policies.scene_anchor import ScoopAnchor, scoop_anchor
@@ -49,9 +49,14 @@ from policies.segmentation import ClassicalSegmenter
 DEFAULT_HEADING_OFFSET_DEG = 45.0  # preferred scoop heading off the radial line from the base [deg]
 THICK_FOOD_M = 0.016  # food at least this high over the floor is worth a scoop [m]
 HEADING_OFFSETS_DEG = (25.0, 45.0, 65.0, 85.0)  # scoop headings off the radial line from the base [deg]
-DISH_HALF_WIDTH_M = 0.0185  # half the dish's width plus 2 mm [m]
+DISH_HALF_WIDTH_M = SPOON_DISH_HALF_WIDTH_M + 0.002  # half the dish's width plus 2 mm [m]
 ROOM_BEHIND_M = 0.045  # free chord behind the scoop point, for the dish at entry [m]
 ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall margin [m]
+#: the lowest a scoop's tip is planned over the bowl's floor [m]. The dish drags 3 mm above it and
+#: its 1.5 mm floor plate then keeps 5 mm off the bowl's floor (the layer certifies 2.5 mm:
+#: margins.spoon_m + tracking_envelope_m). At 5 mm (before) the lip met a last single layer of 10 mm
+#: cereal at its middle and pushed it aside: 15.0 against 17.0 % AFS in 10 scoops (2 runs each)
+LOWEST_SCOOP_M = 0.0035
 DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
 EXTRA_PITCH_DT_S = 0.05  # sampling of the handle's extra-pitch profile along a plan [s]
@@ -77,7 +82,7 @@ class Style:
 
 
 STYLES: dict[str, Style] = {
-    "granular": Style(25.0, 2.0, -8.0, 0.016, 0.045, 1.5, 1.0, 1.2, 0.8, 1.0),
+    "granular": Style(25.0, 2.0, -8.0, 0.016, 0.055, 1.5, 1.0, 1.2, 0.8, 1.0),
     "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
     # semi-solids: enter steep to cut the cohesive mass, lift slowly
     "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.040, 1.5, 1.2, 1.6, 1.0, 1.8),
@@ -276,7 +281,7 @@ class ScriptedExpert:
         # deeper as the bowl empties: the food settles into a thinner layer that must be undercut
         fullness = float(np.clip((surface - floor) / bowl.config.depth_m, 0.0, 1.0))
         depth = style.depth_m * (1.0 + 0.5 * (1.0 - fullness)) * rng.uniform(0.85, 1.15)
-        z_scoop = max(surface - depth, floor + 0.005)
+        z_scoop = max(surface - depth, floor + LOWEST_SCOOP_M)
         self.plan_info = {
             "scoop_point_xy_m": p_xy.tolist(),
             "heading_deg": self.heading_used_deg,

@@ -34,7 +34,7 @@ def _spoon_points() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     R, t = T_TOOL0_DISH[:3, :3], T_TOOL0_DISH[:3, 3]
     for x in (0.0, float(SPOON_DISH_MAX_M[0])):  # dish: floor and wall tops, corners and mid-points
         for y in (-SPOON_DISH_HALF_WIDTH_M, 0.0, SPOON_DISH_HALF_WIDTH_M):
-            for z in (0.0, 0.022, DISH_TIP_FROM_BACK_M):
+            for z in (0.0, 0.5 * DISH_TIP_FROM_BACK_M, DISH_TIP_FROM_BACK_M):
                 pts.append((t + R @ np.array([x, y, z])).tolist())
                 rad.append(0.001)
     for z in (-0.005, -0.03):  # wrist 3 housing behind the flange

@@ -24,13 +24,13 @@ SPOON_ROOT_BODY = "spoon"
 #: the dish is bent up from the handle by this angle about tool0 y (see assets/ur3e.xml) [rad]
 DISH_BEND_RAD = np.deg2rad(50.0)
 #: inside of the dish in the dish frame (body ``spoon_dish``): bottom surface at x = 0, walls to
-#: x = 0.0075, y in [-0.015, 0.015], z from the back wall (0) to the lip (0.043) [m]
-SPOON_DISH_MIN_M = np.array([0.0, -0.015, 0.0])
-SPOON_DISH_MAX_M = np.array([0.0075, 0.015, 0.043])
-#: dish inner volume [m^3] (43 x 30 x 7.5 mm: about 9.7 ml)
+#: x = 0.0095, y in [-0.019, 0.019], z from the back wall (0) to the lip (0.043) [m]
+SPOON_DISH_MIN_M = np.array([0.0, -0.019, 0.0])
+SPOON_DISH_MAX_M = np.array([0.0095, 0.019, 0.043])
+#: dish inner volume [m^3] (43 x 38 x 9.5 mm: about 15.5 ml, a tablespoon)
 SPOON_VOLUME_M3 = float(np.prod(SPOON_DISH_MAX_M - SPOON_DISH_MIN_M))
 #: half the dish's outside width (its side walls are 1.5 mm thick) [m]
-SPOON_DISH_HALF_WIDTH_M = 0.0165
+SPOON_DISH_HALF_WIDTH_M = 0.0205
 
 
 def _subtree(model: mujoco.MjModel, root: int) -> set[int]:

@@ -186,13 +186,13 @@ def test_the_primitive_keeps_the_anchored_policys_floor_bound_over_thin_food(
 
 
 def test_in_a_smaller_bowl_the_primitive_is_scaled_down_horizontally(monkeypatch: pytest.MonkeyPatch) -> None:
-    offsets = np.array([[0.0, 0.0, 0.02, 0.0, 0.0], [0.03, 0.0, 0.02, 0.0, 0.0]])
+    offsets = np.array([[0.0, 0.0, 0.02, 0.0, 0.0], [0.02, 0.0, 0.02, 0.0, 0.0]])
     small = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.03]), rim_gap_m=0.04, xy=(0.5, 0.5), floor_z_m=0.006,
                         radius_m=0.045, centre_m=np.array([0.15, -0.30]), heading_rad=0.0)
     rt, _ = _runtime(monkeypatch, _primitive(offsets, radius=0.06), small)
     _act(rt, 0)
     t = _act(rt, 1).tip_target
-    assert t[0] - 0.15 == pytest.approx(0.03 * 0.045 / 0.06) and t[2] == pytest.approx(0.05)
+    assert t[0] - 0.15 == pytest.approx(0.02 * 0.045 / 0.06) and t[2] == pytest.approx(0.05)
 
 
 def test_a_primitive_round_trips_and_make_policy_runs_it_a_bad_one_is_a_clear_error(tmp_path: Path) -> None:

@@ -789,7 +789,10 @@ def test_the_room_scale_fits_the_demonstrated_drag_into_the_room_ahead_of_the_an
         BCModelConfig.model_validate({"action": "absolute", "room_scale": True})
     folder = tmp_path / "policy"  # at run time: the anchor's room over the demos' median
     save_policy(folder, _model(cfg), REP, cfg, ["a"], 20, [0.5, 0.5], {}, {}, train_room_m=0.03)
-    np.testing.assert_allclose(load_runtime(folder)._scale(a), [2 / 3, 2 / 3, 1.0, 1.0, 1.0])
+    from policies.runtime import WALL_CLEARANCE_M
+
+    s = (0.05 - WALL_CLEARANCE_M - 0.01) / 0.03  # the room ahead inside the clearance, over the median
+    np.testing.assert_allclose(load_runtime(folder)._scale(a), [s, s, 1.0, 1.0, 1.0])
 
 
 def test_an_anchored_network_without_absolute_inputs_ignores_the_joints_and_the_scoop_point() -> None:

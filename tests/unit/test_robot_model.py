@@ -71,7 +71,8 @@ def test_required_sites_cameras_and_spoon_volume(model: mujoco.MjModel) -> None:
     for site in ("tool0", "spoon_tip"):
         assert model.site(site).id >= 0
     assert model.camera("wrist_cam").id >= 0
-    assert 9e-6 < SPOON_VOLUME_M3 < 10e-6  # about 9.7 ml (the paper's 18 % AFS needs about 12.6 ml a scoop)
+    # a tablespoon's dish: the paper's 18 % of a 0.74 qt bowl in 10 scoops is 12.6 ml a scoop
+    assert 12.6e-6 < SPOON_VOLUME_M3 < 16e-6
     # the dish's inside as the metrics read it (SPOON_DISH_MIN_M/MAX_M) is the MJCF's: floor top,
     # wall tops, the side walls' inner faces, the back wall's front face (the dish frame's origin)
     def box(name: str) -> tuple[np.ndarray, np.ndarray]:

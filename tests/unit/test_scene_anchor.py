@@ -150,7 +150,7 @@ def test_a_heading_whose_drag_would_leave_the_bowl_loses_to_one_that_fits() -> N
     radial = np.arctan2(centre[1], centre[0])
     xy = _grid(tuple(centre), 0.055)
     depth = np.full(len(xy), 0.02)
-    point = centre + np.array([0.0, 0.02])  # here only the drag 85 deg off radial fits inside the wall
+    point = centre + np.array([0.0, 0.016])  # here only the drag 85 deg off radial fits inside the wall
     assert not heading_fits(point, radial + np.deg2rad(45.0), centre, 0.058)
     assert heading_fits(point, radial + np.deg2rad(85.0), centre, 0.058)
     assert scoop_heading(xy, depth, point, centre, 0.058) == pytest.approx(radial + np.deg2rad(85.0))

@@ -12,7 +12,8 @@ It reads the simulator's ground truth (``Observation.privileged``), never the im
    first into the food, drag through it while the dish levels out, scoop up, lift, hold. The
    depth follows the local food surface, so the spoon goes deeper as the bowl empties.
 4. Motion adapts to the physical property: liquids enter shallower and are lifted slower and
-   level; semi-solids enter steeper to cut the cohesive mass; granular food is dragged fastest.
+   level; semi-solids enter steeper to cut the cohesive mass; granular food is dragged fastest,
+   on to the far wall, and scooped up against it (WALL_SCOOP_*).
 5. Where the handle or wrist would come within HANDLE_CLEARANCE_M of the rim, the dish is
    tipped further down (the handle steepens), planned as a smooth profile along the scoop.
 6. Each policy tick outputs the joint target that reaches the pose planned one policy period
@@ -58,6 +59,19 @@ ROOM_AHEAD_M = 0.035  # free chord ahead of it, for the drag and the far-wall ma
 #: cereal at its middle and pushed it aside: 15.0 against 17.0 % AFS in 10 scoops (2 runs each)
 LOWEST_SCOOP_M = 0.0035
 DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's walls and floor [m]
+#: A wall scoop (granular food): each drag pushes pieces against the far wall, where a dish that
+#: scoops up 16 mm short of it cannot reach them (about 30 % of the cereal from the second scoop
+#: on). So the drag goes on towards the wall, then the tip rises WALL_SCOOP_RISE_M there (more
+#: where the dish's back would come near the floor) while the dish tips up to WALL_SCOOP_PITCH_DEG,
+#: and the pile rolls into it against the wall. The drag goes on at most WALL_SCOOP_MAX_M, and only
+#: as far as the dish (along the drag, the rise and the scoop-up after it) keeps
+#: WALL_SCOOP_CLEARANCE_M from the bowl: 1 mm over the layer's certified 2.5 mm (margins.spoon_m +
+#: tracking_envelope_m), so the layer need not cut the plan short. On the validation seeds it goes
+#: on 3-7 mm, and cereal's 10-scoop AFS rises from 16.7 to 19.8 % (6 runs each)
+WALL_SCOOP_MAX_M = 0.013
+WALL_SCOOP_RISE_M = 0.012
+WALL_SCOOP_PITCH_DEG = -20.0
+WALL_SCOOP_CLEARANCE_M = 0.0035
 MAX_IK_STEP_RAD = 0.4  # a target farther than this from the previous one would flip the arm's branch
 EXTRA_PITCH_DT_S = 0.05  # sampling of the handle's extra-pitch profile along a plan [s]
 EXTRA_PITCH_WINDOW_S = 0.25  # half-width of its widening and smoothing windows [s]
@@ -79,10 +93,11 @@ class Style:
     scoop_up_s: float
     lift_s: float
     far_wall_m: float = 0.016  # the drag ends with the tip this far from the far wall [m]
+    wall_scoop: bool = False  # after the drag, scoop up against the far wall (WALL_SCOOP_*)
 
 
 STYLES: dict[str, Style] = {
-    "granular": Style(25.0, 2.0, -8.0, 0.016, 0.055, 1.5, 1.0, 1.2, 0.8, 1.0),
+    "granular": Style(25.0, 2.0, -8.0, 0.016, 0.055, 1.5, 1.0, 1.2, 0.8, 1.0, wall_scoop=True),
     "liquid": Style(20.0, 0.0, -6.0, 0.015, 0.040, 1.5, 1.2, 1.4, 1.0, 2.0),
     # semi-solids: enter steep to cut the cohesive mass, lift slowly
     "semi_solid": Style(35.0, 2.0, -10.0, 0.020, 0.040, 1.5, 1.2, 1.6, 1.0, 1.8),
@@ -303,7 +318,19 @@ class ScriptedExpert:
         add(style.approach_s, entry_xy, z_rim + 0.03, pitch_in, "approach")
         add(style.descend_s, entry_xy, z_scoop + 0.002, pitch_in, "descend")
         add(style.drag_s, exit_xy, z_scoop + 0.003, pitch_end, "drag")
-        add(style.scoop_up_s, exit_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
+        wall = 0.0
+        if style.wall_scoop:  # the drag goes on to the wall, the tip rises there as the dish tips up
+            wall = self._wall_scoop_reach(exit_xy, u, z_scoop + 0.003, pitch_end, z_rim, pitch_carry, bowl, origin)
+        self.plan_info["wall_scoop_m"] = wall
+        if wall > 0.0:
+            wall_xy, wall_pitch = exit_xy + wall * u[:2], np.deg2rad(WALL_SCOOP_PITCH_DEG)
+            drag_len = max(float(np.linalg.norm(exit_xy - entry_xy)), 0.01)
+            add(style.drag_s * wall / drag_len, wall_xy, z_scoop + 0.003, pitch_end, "drag")  # at the drag's speed
+            z_wall = self._wall_scoop_z(z_scoop + 0.003, bowl, origin)
+            add(0.5 * style.scoop_up_s, wall_xy, z_wall, wall_pitch, "scoop_up")
+            add(0.7 * style.scoop_up_s, wall_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
+        else:
+            add(style.scoop_up_s, exit_xy - 0.004 * u[:2], z_rim + 0.012, pitch_carry, "scoop_up")
         # lift back over the middle of the bowl, so whatever falls off the spoon falls into it
         add(style.lift_s, exit_xy - 0.025 * u[:2], z_rim + 0.10, pitch_carry, "lift")
         # where a waypoint brings the handle or wrist too near the rim, plan the dish tipped
@@ -314,6 +341,55 @@ class ScriptedExpert:
         self._plan = wps
         self._plan_extra_pitch(priv)
         return wps
+
+    @staticmethod
+    def _wall_scoop_z(z_drag: float, bowl: BowlGeometry, origin: NDArray[np.float64]) -> float:
+        """The tip's height at the wall [m]: WALL_SCOOP_RISE_M over the drag, and high enough that the
+        tipped-up dish's back keeps WALL_SCOOP_CLEARANCE_M and 2 mm (its points are 1 mm spheres)
+        over the floor."""
+        floor = origin[2] + bowl.inner_bottom_z_m
+        back_below = DISH_TIP_FROM_BACK_M * np.sin(np.deg2rad(-WALL_SCOOP_PITCH_DEG))
+        return max(z_drag - 0.003 + WALL_SCOOP_RISE_M, floor + WALL_SCOOP_CLEARANCE_M + 0.002 + back_below)
+
+    @staticmethod
+    def _wall_scoop_reach(
+        exit_xy: NDArray[np.float64],
+        u: NDArray[np.float64],
+        z_drag: float,
+        pitch_end: float,
+        z_rim: float,
+        pitch_carry: float,
+        bowl: BowlGeometry,
+        origin: NDArray[np.float64],
+    ) -> float:
+        """How far past the drag's end the wall scoop can take the tip [m] (0 where not at all):
+        the dish keeps WALL_SCOOP_CLEARANCE_M along the move up to the wall and the rise after it."""
+        wall_pitch = np.deg2rad(WALL_SCOOP_PITCH_DEG)
+        z_wall = ScriptedExpert._wall_scoop_z(z_drag, bowl, origin)
+
+        def pose_ok(xy: NDArray[np.float64], z: float, pitch: float) -> bool:
+            T = tip_pose(np.array([xy[0], xy[1], z]), u, pitch)
+            return spoon_clearance(T, bowl, origin, part="dish") >= WALL_SCOOP_CLEARANCE_M
+
+        def path_ok(a: float) -> bool:
+            at_wall = exit_xy + a * u[:2]
+            for f in (0.25, 0.5, 0.75, 1.0):
+                if not (
+                    pose_ok(exit_xy + f * a * u[:2], z_drag, pitch_end)  # the drag goes on
+                    and pose_ok(at_wall, z_drag + f * (z_wall - z_drag), pitch_end + f * (wall_pitch - pitch_end))
+                    and pose_ok(
+                        at_wall - 0.004 * f * u[:2],
+                        z_wall + f * (z_rim + 0.012 - z_wall),
+                        wall_pitch + f * (pitch_carry - wall_pitch),
+                    )
+                ):
+                    return False
+            return True
+
+        reach = 0.0
+        while reach + 0.001 <= WALL_SCOOP_MAX_M + 1e-9 and path_ok(reach + 0.001):
+            reach += 0.001
+        return reach
 
     @staticmethod
     def _measured_anchor(obs: Observation) -> ScoopAnchor | None:

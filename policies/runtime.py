@@ -73,6 +73,11 @@ FALLBACK_END_FACTOR = 1.3
 #: below the rim the tip stays this far inside the estimated wall: the dish's half width (20.5 mm)
 #: and 3.5 mm [m]
 WALL_CLEARANCE_M = 0.024
+#: below the rim the tip stays this far inside the estimated wall, and each of the dish's front
+#: corners (DISH_HALF_WIDTH_M to each side of it) this far: the demos' wall scoops plan the dish
+#: 3.5 mm (and its 1 mm point radius) off the wall [m]
+TIP_WALL_CLEARANCE_M = 0.006
+FRONT_CORNER_CLEARANCE_M = 0.005
 #: where the dish's back is no higher than this over the rim (its 10 mm wall and a margin), it stays
 #: this far inside the estimated wall: the demonstrations' backs do (at least 9.9 mm in the seen
 #: bowl, at any height up to 15 mm over the rim) [m]
@@ -225,11 +230,14 @@ def keep_inside_wall(
             d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
             if d > room:
                 tip_target[:2] += off * (room / d - 1.0)
-    if tip_target[2] < rim_z:
-        off = tip_target[:2] - anchor.centre_m
-        d, room = float(np.linalg.norm(off)), anchor.radius_m - WALL_CLEARANCE_M
-        if d > room:
-            tip_target[:2] = anchor.centre_m + off * (room / d)
+    if tip_target[2] < rim_z:  # the tip and the dish's front corners inside the wall
+        along = np.array([np.cos(yaw), np.sin(yaw)])
+        side = DISH_HALF_WIDTH_M * np.array([-along[1], along[0]])
+        for dxy, clearance in ((np.zeros(2), TIP_WALL_CLEARANCE_M), (side, FRONT_CORNER_CLEARANCE_M), (-side, FRONT_CORNER_CLEARANCE_M)):
+            off = tip_target[:2] + dxy - anchor.centre_m
+            d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
+            if d > room:
+                tip_target[:2] += off * (room / d - 1.0)
 
 
 def measure_anchor(

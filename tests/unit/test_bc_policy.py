@@ -852,7 +852,8 @@ def test_a_tip_pose_beyond_reach_moves_the_tip_part_of_the_way_toward_it() -> No
 
 
 def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
-    """Below the rim the tip keeps WALL_CLEARANCE_M from the wall; where the dish's back is no higher
+    """Below the rim the tip keeps TIP_WALL_CLEARANCE_M from the wall and the dish's front corners
+    FRONT_CORNER_CLEARANCE_M (a wall scoop heads into the wall); where the dish's back is no higher
     than BACK_RIM_MARGIN_M over the rim, the whole dish moves toward the centre until its back is
     BACK_WALL_CLEARANCE_M inside (a smaller bowl than the demos': the back met the rim and the layer
     braked every plan) and, with a corner clearance (bc.model.back_corner_clearance_m), each corner
@@ -862,7 +863,8 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
         BACK_RIM_MARGIN_M,
         BACK_WALL_CLEARANCE_M,
         DISH_LENGTH_M,
-        WALL_CLEARANCE_M,
+        FRONT_CORNER_CLEARANCE_M,
+        TIP_WALL_CLEARANCE_M,
         keep_inside_wall,
     )
     from policies.scene_anchor import DISH_HALF_WIDTH_M, ScoopAnchor
@@ -890,8 +892,9 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     t = high.copy()
     keep_inside_wall(t, anchor)
     np.testing.assert_array_equal(t, high)
-    # the tip 36 mm out and the back's centre 43 mm (inside their bounds), the back's left corner 58 mm: at the wall
-    side = np.array([c[0] + 0.015, c[1] + 0.033, 0.05, 0.3, 0.0])
+    # the tip 32 mm out, its front corners 52.7 mm and the back's centre 39 mm (inside their bounds),
+    # the back's left corner 57.5 mm: at the wall
+    side = np.array([c[0] + 0.015, c[1] + 0.028, 0.05, 0.3, 0.0])
     t = side.copy()
     keep_inside_wall(t, anchor)  # without a corner clearance: only the centre, already inside
     np.testing.assert_array_equal(t, side)
@@ -900,10 +903,21 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     assert max(np.linalg.norm(p - c) for p in corners) == pytest.approx(0.058 - 0.004, abs=1e-9)
     assert np.linalg.norm(t[:2] - c) < np.linalg.norm(side[:2] - c) and t[1] < side[1]  # toward the centre
     np.testing.assert_array_equal(t[2:], side[2:])
-    tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])  # tipped up, the tip 50 mm out below the rim
+    # tipped up below the rim, heading into the wall (a wall scoop): the tip 50 mm out, 8 mm off the
+    # wall, is free; its front corners 54.8 mm out are not: the tip moves in until they keep theirs
+    tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])
     t = tip_out.copy()
     keep_inside_wall(t, anchor)
-    assert np.linalg.norm(t[:2] - c) == pytest.approx(0.058 - WALL_CLEARANCE_M, abs=1e-9)
+    front = [np.linalg.norm(t[:2] + np.array([0.0, w]) - c) for w in (DISH_HALF_WIDTH_M, -DISH_HALF_WIDTH_M)]
+    assert max(front) <= 0.058 - FRONT_CORNER_CLEARANCE_M + 1e-9
+    assert max(front) > 0.058 - FRONT_CORNER_CLEARANCE_M - 0.001  # no farther in than it needs
+    assert t[0] < tip_out[0] and np.linalg.norm(t[:2] - c) <= 0.058 - TIP_WALL_CLEARANCE_M
+    np.testing.assert_array_equal(t[2:], tip_out[2:])
+    across = np.array([c[0], c[1] + 0.05, 0.05, -0.2, 0.0])  # the tip 50 mm out, heading along the wall
+    t = across.copy()
+    keep_inside_wall(t, anchor)  # the outer front corner 72.5 mm out: the tip comes in past its own bound
+    assert np.linalg.norm(t[:2] + np.array([0.0, DISH_HALF_WIDTH_M]) - c) <= 0.058 - FRONT_CORNER_CLEARANCE_M + 1e-9
+    assert np.linalg.norm(t[:2] - c) < 0.058 - TIP_WALL_CLEARANCE_M - 0.01
 
 
 def test_the_floor_bound_comes_down_over_thin_food_only_with_the_option() -> None:

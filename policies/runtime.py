@@ -74,10 +74,13 @@ FALLBACK_END_FACTOR = 1.3
 #: and 3.5 mm [m]
 WALL_CLEARANCE_M = 0.024
 #: below the rim the tip stays this far inside the estimated wall, and each of the dish's front
-#: corners (DISH_HALF_WIDTH_M to each side of it) this far: the demos' wall scoops plan the dish
-#: 3.5 mm (and its 1 mm point radius) off the wall [m]
-TIP_WALL_CLEARANCE_M = 0.006
-FRONT_CORNER_CLEARANCE_M = 0.005
+#: corners (DISH_HALF_WIDTH_M, the half width and 2 mm, to each side of it) this far: the demos'
+#: wall scoops plan the dish 3.5 mm (and its 1 mm point radius) off the wall, and the layer
+#: certifies 2.5 mm. With 6 and 5 mm the policy retrained on them scooped 14 of 15 Quickstart
+#: scoops, with 4 and 2 mm 15 of 15 (and 10-scoop AFS 14.0 / 16.2 -> 16.8 / 16.6 % on two
+#: validation seeds) [m]
+TIP_WALL_CLEARANCE_M = 0.004
+FRONT_CORNER_CLEARANCE_M = 0.002
 #: where the dish's back is no higher than this over the rim (its 10 mm wall and a margin), it stays
 #: this far inside the estimated wall: the demonstrations' backs do (at least 9.9 mm in the seen
 #: bowl, at any height up to 15 mm over the rim) [m]

@@ -236,7 +236,8 @@ def keep_inside_wall(
     if tip_target[2] < rim_z:  # the tip and the dish's front corners inside the wall
         along = np.array([np.cos(yaw), np.sin(yaw)])
         side = DISH_HALF_WIDTH_M * np.array([-along[1], along[0]])
-        for dxy, clearance in ((np.zeros(2), TIP_WALL_CLEARANCE_M), (side, FRONT_CORNER_CLEARANCE_M), (-side, FRONT_CORNER_CLEARANCE_M)):
+        front = ((np.zeros(2), TIP_WALL_CLEARANCE_M), (side, FRONT_CORNER_CLEARANCE_M), (-side, FRONT_CORNER_CLEARANCE_M))
+        for dxy, clearance in front:
             off = tip_target[:2] + dxy - anchor.centre_m
             d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
             if d > room:

@@ -227,21 +227,29 @@ def keep_inside_wall(
         points = [(np.zeros(2), BACK_WALL_CLEARANCE_M)]
         if corner_clearance_m is not None:
             points += [(side, corner_clearance_m), (-side, corner_clearance_m)]
-        for dxy, clearance in points:
-            point = tip_target[:2] - DISH_LENGTH_M * np.cos(pitch) * along + dxy
-            off = point - anchor.centre_m
-            d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
-            if d > room:
-                tip_target[:2] += off * (room / d - 1.0)
+        _pull_inside(tip_target, anchor, -DISH_LENGTH_M * np.cos(pitch) * along, points)
     if tip_target[2] < rim_z:  # the tip and the dish's front corners inside the wall
         along = np.array([np.cos(yaw), np.sin(yaw)])
         side = DISH_HALF_WIDTH_M * np.array([-along[1], along[0]])
-        front = ((np.zeros(2), TIP_WALL_CLEARANCE_M), (side, FRONT_CORNER_CLEARANCE_M), (-side, FRONT_CORNER_CLEARANCE_M))
-        for dxy, clearance in front:
-            off = tip_target[:2] + dxy - anchor.centre_m
-            d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
-            if d > room:
-                tip_target[:2] += off * (room / d - 1.0)
+        corner = FRONT_CORNER_CLEARANCE_M
+        front = [(np.zeros(2), TIP_WALL_CLEARANCE_M), (side, corner), (-side, corner)]
+        _pull_inside(tip_target, anchor, np.zeros(2), front)
+
+
+def _pull_inside(
+    tip_target: NDArray[np.float64],
+    anchor: ScoopAnchor,
+    behind: NDArray[np.float64],
+    points: list[tuple[NDArray[np.float64], float]],
+) -> None:
+    """Move the tip target's xy toward the bowl's centre until each point (the tip + ``behind`` +
+    its offset) is its clearance inside the estimated wall, one point after the other (in place)."""
+    assert anchor.centre_m is not None
+    for dxy, clearance in points:
+        off = tip_target[:2] + behind + dxy - anchor.centre_m
+        d, room = float(np.linalg.norm(off)), anchor.radius_m - clearance
+        if d > room:
+            tip_target[:2] += off * (room / d - 1.0)
 
 
 def measure_anchor(

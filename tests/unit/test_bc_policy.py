@@ -903,14 +903,15 @@ def test_the_dish_is_kept_inside_the_estimated_wall_its_back_too() -> None:
     assert max(np.linalg.norm(p - c) for p in corners) == pytest.approx(0.058 - 0.004, abs=1e-9)
     assert np.linalg.norm(t[:2] - c) < np.linalg.norm(side[:2] - c) and t[1] < side[1]  # toward the centre
     np.testing.assert_array_equal(t[2:], side[2:])
-    # tipped up below the rim, heading into the wall (a wall scoop): the tip 50 mm out, 8 mm off the
-    # wall, is free; its front corners 54.8 mm out are not: the tip moves in until they keep theirs
-    tip_out = np.array([c[0] + 0.05, c[1], 0.05, -0.2, 0.0])
+    # tipped up below the rim, heading into the wall (a wall scoop): the tip 52 mm out, 6 mm off the
+    # wall, is free; its front corners 56.7 mm out are not: the tip moves in until they keep theirs
+    tip_out = np.array([c[0] + 0.052, c[1], 0.05, -0.2, 0.0])
     t = tip_out.copy()
     keep_inside_wall(t, anchor)
     front = [np.linalg.norm(t[:2] + np.array([0.0, w]) - c) for w in (DISH_HALF_WIDTH_M, -DISH_HALF_WIDTH_M)]
     assert max(front) <= 0.058 - FRONT_CORNER_CLEARANCE_M + 1e-9
-    assert max(front) > 0.058 - FRONT_CORNER_CLEARANCE_M - 0.001  # no farther in than it needs
+    # no farther in than it needs (each corner's pull moves the other's in too)
+    assert max(front) > 0.058 - FRONT_CORNER_CLEARANCE_M - 0.002
     assert t[0] < tip_out[0] and np.linalg.norm(t[:2] - c) <= 0.058 - TIP_WALL_CLEARANCE_M
     np.testing.assert_array_equal(t[2:], tip_out[2:])
     across = np.array([c[0], c[1] + 0.05, 0.05, -0.2, 0.0])  # the tip 50 mm out, heading along the wall

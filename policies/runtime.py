@@ -15,8 +15,9 @@ anchor plus the mixture's offset; the caller turns it into a joint target by IK
 geometry from perception bound what it learned from one bowl: in a bowl smaller than the demos'
 the scoop is scaled down horizontally (``_scale``), the dish's lowest point stays
 ``FLOOR_CLEARANCE_M`` above the estimated floor (less over thin food with
-``bc.model.thin_food_submersion_m``: ``floor_clearance``), and below the rim the tip stays
-``WALL_CLEARANCE_M`` inside the estimated wall. With ``bc.model.fallback_scoop`` a scoop the network
+``bc.model.thin_food_submersion_m``: ``floor_clearance``), and below the rim the tip and the
+dish's front corners stay ``TIP_WALL_CLEARANCE_M`` and ``FRONT_CORNER_CLEARANCE_M`` inside the
+estimated wall. With ``bc.model.fallback_scoop`` a scoop the network
 would end without one (it turns back, or says done, before the spoon has been below the rim) follows
 the demos' median scoop instead, from where that passes the spoon (``_falls_back``).
 
@@ -70,7 +71,8 @@ STALL_LAG_M = 0.005
 #: bc.model.fallback_scoop: the fallback is taken only where it ends within this x the policy's max_steps:
 #: later it runs into the run's scoop timeout (12 s against the bundled policy's 8.5 s of max_steps)
 FALLBACK_END_FACTOR = 1.3
-#: below the rim the tip stays this far inside the estimated wall: the dish's half width (20.5 mm)
+#: the room ahead of a scoop point is measured to this far inside the estimated wall (the bowl's
+#: size scaling, ``room_scale``, and training's ``train_room_m``): the dish's half width (20.5 mm)
 #: and 3.5 mm [m]
 WALL_CLEARANCE_M = 0.024
 #: below the rim the tip stays this far inside the estimated wall, and each of the dish's front
@@ -215,8 +217,8 @@ def keep_inside_wall(
     is ``BACK_WALL_CLEARANCE_M`` inside the wall and, with ``corner_clearance_m``
     (``bc.model.back_corner_clearance_m``), each of its back's corners (``DISH_HALF_WIDTH_M`` to
     each side) that far (the expert's entry moves forward until the spoon clears, the demos' backs
-    stay 10 mm inside); then, below the rim, the tip keeps the dish's half width and a margin from
-    the wall."""
+    stay 10 mm inside); then, below the rim, the tip keeps ``TIP_WALL_CLEARANCE_M`` from the wall
+    and each front corner of the dish ``FRONT_CORNER_CLEARANCE_M`` (a wall scoop heads into it)."""
     if anchor.centre_m is None or anchor.radius_m <= WALL_CLEARANCE_M:
         return
     rim_z = anchor.rim_z_m

@@ -67,7 +67,9 @@ DISH_CLEARANCE_M = 0.006  # the planned dish stays this far from the bowl's wall
 #: as far as the dish (along the drag, the rise and the scoop-up after it) keeps
 #: WALL_SCOOP_CLEARANCE_M from the bowl: 1 mm over the layer's certified 2.5 mm (margins.spoon_m +
 #: tracking_envelope_m), so the layer need not cut the plan short. On the validation seeds it goes
-#: on 3-7 mm, and cereal's 10-scoop AFS rises from 16.7 to 19.8 % (6 runs each)
+#: on 3-7 mm, and cereal's 10-scoop AFS rises from 16.7 to 19.8 % (6 runs each). Where the handle
+#: would come near the rim, _handle_safe_pitch takes part of the tip-up back (in the white bowl the
+#: dish tips up to -2 to -6.5 deg at the wall, not -20)
 WALL_SCOOP_MAX_M = 0.013
 WALL_SCOOP_RISE_M = 0.012
 WALL_SCOOP_PITCH_DEG = -20.0

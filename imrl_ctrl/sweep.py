@@ -6,7 +6,9 @@ folder ``OUT/VARIANT/seed-SEED`` (its log in ``train.log`` there), with the seed
 (``representation.optim.seed``, ``bc.optim.seed``). A run whose policy checkpoint
 (``bc/policy/checkpoint.json``, written last by imrl-train; ``policy/checkpoint.json`` for a Vis
 baseline's ``stage: vis``) exists is finished and never redone; a
-folder without it is continued with ``imrl-train --resume``. Then ``imrl-eval`` evaluates every
+folder without it is continued with ``imrl-train --resume``. A run folder that records other data
+than its config reads now (``inputs.json``, imrl_ctrl.provenance: an earlier recording of the
+demos) stops the sweep before anything trains, with the folder to move away. Then ``imrl-eval`` evaluates every
 run's policy (and ``eval.policies``, e.g. the expert) into ``OUT/eval``, resumable as ever.
 """
 
@@ -173,6 +175,27 @@ def plan_runs(cfg: SweepConfig, out: Path) -> list[TrainRun]:
             else:
                 runs.append(TrainRun(v.name, seed, folder, (v.config, "--out", str(folder), *_set_args(sets))))
     return runs
+
+
+def check_kept_runs(runs: list[TrainRun]) -> list[str]:
+    """Before any run trains: ConfigError when a run folder that exists (finished, kept, or to be
+    resumed) was trained on other data than its config reads now (imrl_ctrl.provenance), so a sweep
+    never keeps results of an earlier recording beside today's. Returns a warning per finished run
+    whose folder records no inputs (trained before imrl-train wrote inputs.json)."""
+    from imrl_ctrl.cli.train import run_inputs
+    from imrl_ctrl.provenance import recorded_inputs, require_same_inputs
+
+    warnings = []
+    for r in runs:
+        if not r.folder.is_dir():
+            continue
+        if recorded_inputs(r.folder) is None:
+            if r.finished:
+                warnings.append(f"run {r.name}: {r.folder} records no inputs.json, so which data it was trained on "
+                                "cannot be told; kept as finished (move it away to retrain it)")
+            continue
+        require_same_inputs(r.folder, run_inputs(list(r.argv)), f"run {r.name}:")
+    return warnings
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from imrl_ctrl.sweep import (
     SweepEvalConfig,
     TrainResult,
     TrainRun,
+    check_kept_runs,
     plan_runs,
     select_variants,
     sweep_config_path,
@@ -101,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"imrl-sweep: error: cannot create {args.out or cfg.out}: {err.strerror}", file=sys.stderr)
         return 2
     runs = plan_runs(cfg, out)
+    try:
+        for w in check_kept_runs(runs):
+            print(f"imrl-sweep: warning: {w}", file=sys.stderr)
+    except ConfigError as err:
+        print(f"imrl-sweep: error: {err}", file=sys.stderr)
+        return 2
     todo = [r for r in runs if not r.finished]
     print(
         f"imrl-sweep: {len(cfg.variants)} variants x {len(cfg.seeds)} seeds = {len(runs)} runs, "

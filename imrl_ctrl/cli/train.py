@@ -32,6 +32,7 @@ from typing import Any
 import yaml
 
 from imrl_ctrl.config import CONFIG_ROOT, ConfigError, parse_model, read_yaml
+from imrl_ctrl.provenance import config_inputs, require_same_inputs, write_inputs
 
 #: --smoke: the whole pipeline, end to end, in a few minutes on this project's 2-core machine
 SMOKE: dict[str, Any] = {
@@ -163,6 +164,12 @@ def load_config(args: argparse.Namespace, out: Path) -> tuple[Path, Any]:
     return path, parse_model(model, data, str(path))
 
 
+def run_inputs(argv: list[str]) -> list[Path]:
+    """The data files ``imrl-train ARGV`` would read (its config parsed, nothing trained)."""
+    args = build_parser().parse_args(argv)
+    return config_inputs(load_config(args, args.out)[1], args.stage)
+
+
 def export_policy(src: Path, dst: Path, overwrite: bool) -> None:
     """Copy a policy folder (model.safetensors + checkpoint.json) to ``dst``."""
     if (dst / "checkpoint.json").exists() and not overwrite:
@@ -233,6 +240,10 @@ def main(argv: list[str] | None = None) -> int:
                 "--stage bc needs a representation: --set bc.representation_checkpoint=FOLDER "
                 "(e.g. runs/imrl/representation/checkpoints/last)"
             )
+        inputs = config_inputs(cfg, args.stage)
+        if args.resume:
+            require_same_inputs(out, inputs, "--resume:")
+        write_inputs(out, inputs)
     except ConfigError as err:
         print(f"imrl-train: error: {err}", file=sys.stderr)
         return 2

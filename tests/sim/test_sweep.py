@@ -74,3 +74,28 @@ def test_a_bad_run_config_is_reported_once_with_exit_code_2(
     assert sweep_main(["bad.yaml"]) == 2
     err = capsys.readouterr().err
     assert err.count("imrl-sweep: error: run typo/seed-0: imrl-train exited with 2") == 1 and "epochz" in err
+
+
+def test_a_sweep_stops_before_keeping_a_run_trained_on_an_earlier_recording(
+    workdir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "demos.hdf5").write_bytes((workdir / "data" / "demos.hdf5").read_bytes())
+    monkeypatch.chdir(tmp_path)
+    cfg = yaml.safe_load(TINY.read_text())
+    cfg.update(out="runs/vis-only", variants=[{"name": "vis", "stage": "vis"}], eval=None)
+    Path("vis.yaml").write_text(yaml.safe_dump(cfg))
+    assert sweep_main(["vis.yaml"]) == 0
+    folder = Path("runs/vis-only/vis/seed-0")
+    recorded = json.loads((folder / "inputs.json").read_text())["files"]
+    assert [f["path"] for f in recorded] == ["data/demos.hdf5"] and len(recorded[0]["sha256"]) == 64
+    stamp = (folder / "policy" / "checkpoint.json").stat().st_mtime_ns
+    assert sweep_main(["vis.yaml"]) == 0 and "1 finished (kept)" in capsys.readouterr().out  # same data: kept
+    (tmp_path / "rec.yaml").write_text("foods: [water]\ndemos_per_food: 1\nrender_size_px: 48\n")
+    assert record_main(["--config", "rec.yaml", "--out", "data/demos.hdf5", "--overwrite"]) == 0  # a new recording
+    capsys.readouterr()
+    assert sweep_main(["vis.yaml"]) == 2
+    err = capsys.readouterr().err
+    assert "run vis/seed-0:" in err and "data/demos.hdf5 has changed since the run read it" in err
+    assert f"move {folder} away" in err
+    assert (folder / "policy" / "checkpoint.json").stat().st_mtime_ns == stamp  # nothing retrained or lost

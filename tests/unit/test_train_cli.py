@@ -59,6 +59,18 @@ def test_missing_demos_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not (tmp_path / "o" / "policy").exists()
 
 
+def test_resume_refuses_a_folder_trained_on_other_data(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from imrl_ctrl.provenance import write_inputs
+
+    demos, out = tmp_path / "demos.hdf5", tmp_path / "o"
+    demos.write_bytes(b"the recording the run read")
+    write_inputs(out, [demos])
+    demos.write_bytes(b"a later recording")
+    err = _fails(["--stage", "vis", "--set", f"bc.data.demos={demos}", "--out", str(out), "--resume"], capsys)
+    assert "--resume:" in err and f"{demos} has changed since the run read it" in err and "move" in err
+    assert not (out / "policy").exists()
+
+
 def test_the_bundled_policy_was_trained_by_the_shipped_config() -> None:
     """The README's from-scratch command (imrl-train with configs/policy/imrl.yaml) makes the bundled
     policy: its checkpoint records exactly that config, both stages, and no older representation."""

@@ -91,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         if not path.is_file():
             raise ConfigError(f"sweep config {path} does not exist; shipped: configs/sweep/tiny.yaml")
         cfg = parse_model(SweepConfig, load_yaml(path), str(path))
+        cfg = cfg.model_copy(update={"eval": None}) if args.train_only else cfg  # no eval: no ablations to check
         cfg = select_variants(cfg, args.variants) if args.variants else cfg
         out = args.out or Path(cfg.out)
         engine: Engine = engine_from_args(args, args.workers)

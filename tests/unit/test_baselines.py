@@ -99,6 +99,20 @@ def test_imrl_sweep_with_a_variant_it_lacks_exits_2_naming_it_and_creates_nothin
     assert not out.exists()
 
 
+def test_train_only_may_select_ablations_without_their_reference(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from imrl_ctrl.cli.sweep import main
+
+    monkeypatch.chdir(tmp_path)  # no data/ here: the run itself fails, after the selection was accepted
+    assert main(["fig4", "--variants", "no_geometric", "--out", "sweep", "--train-only"]) == 2
+    err = capsys.readouterr().err
+    assert "not selected" not in err and "run no_geometric/seed-0: imrl-train exited with 2" in err
+    capsys.readouterr()
+    assert main(["fig4", "--variants", "no_geometric", "--out", "sweep"]) == 2  # evaluating them still needs imrl
+    assert "ablations of imrl (the reference), which is not selected" in capsys.readouterr().err
+
+
 def test_resampling_keeps_the_course_and_its_ends() -> None:
     x = np.array([[0.0, 1.0], [1.0, 3.0], [2.0, 5.0]])
     r = resample(x, 5)

@@ -17,7 +17,7 @@ seen:                            # trained conditions
 unseen:                          # zero-shot: never used for training or tuning
   bowls: [large_blue_circular, small_blue_circular, transparent_square]
   foods: [rice, mixed_beans, milk]
-  episodes: 10
+  episodes: 20                   # the issue's at least 20 per condition (seeds 0-9 as with 10, so earlier runs carry on)
 afs:                             # the paper's AFS: N sequential scoops from one bowl, no refill
   bowl: white_circular
   food: cereal

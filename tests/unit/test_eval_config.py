@@ -48,7 +48,7 @@ def test_the_default_matrix() -> None:
     conds = conditions(cfg)
     assert [c.group for c in conds].count("seen") == 3 and [c.group for c in conds].count("unseen") == 9
     assert conds[-1] == Condition("afs", "white_circular", "cereal", 1, 10)
-    assert len(plan(cfg)) == 2 * (3 * 20 + 9 * 10 + 1)
+    assert len(plan(cfg)) == 2 * (3 * 20 + 9 * 20 + 1)
     assert cfg.policies == ["bundled", "expert"] and cfg.workers == 2
 
 

@@ -23,7 +23,7 @@ from typing import Any
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
 from imrl_ctrl.sim.metrics import FALLBACK_PHASE
-from imrl_ctrl.stats import PairedComparison, paired, wilson_interval
+from imrl_ctrl.stats import PairedAmounts, PairedComparison, paired, wilson_interval
 
 GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
 NOTES = (
@@ -213,16 +213,22 @@ def paired_comparisons(
     """Per group, the first policy against each other one, scoop for scoop: episode i of a condition
     has the same seed for every policy, so its scoop j is the same scene (an unrun scoop fails)."""
     outcomes: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
+    amounts: dict[tuple[str, str], dict[tuple[Any, ...], float]] = {}
     for r in in_matrix(conds, records):
         key = (r.group, r.bowl, r.food, r.planned_scoops)
         mine = outcomes.setdefault((r.group, r.policy), {})
+        carried = amounts.setdefault((r.group, r.policy), {})
         for j in range(r.planned_scoops):
-            mine[(*key, r.episode, r.seed, j)] = j < len(r.scoops) and r.scoops[j].success
+            ran = j < len(r.scoops)
+            mine[(*key, r.episode, r.seed, j)] = ran and r.scoops[j].success
+            carried[(*key, r.episode, r.seed, j)] = r.scoops[j].scooped_fraction if ran else 0.0
     out = []
     for group in dict.fromkeys(c.group for c in conds):
         ref = outcomes.get((group, policies[0]), {}) if policies else {}
+        ref_amounts = amounts.get((group, policies[0]), {}) if policies else {}
         for other in policies[1:]:
-            cmp = paired(policies[0], other, ref, outcomes.get((group, other), {}))
+            cmp = paired(policies[0], other, ref, outcomes.get((group, other), {}),
+                         ref_amounts, amounts.get((group, other), {}))
             if cmp.pairs:
                 out.append((group, cmp))
     return out
@@ -274,7 +280,8 @@ def _rate_ci(v: float | None, ci: Interval | None) -> str:
 def paired_table(comparisons: list[tuple[Group, PairedComparison]], policies: Sequence[str]) -> str:
     """The first policy against each other one on the scoops they share."""
     labels = policy_labels(policies)
-    head = ["group", "A", "B", "shared scoops", "A SUR", "B SUR", "A - B", "only A", "only B", "p (McNemar, exact)"]
+    head = ["group", "A", "B", "shared scoops", "A SUR", "B SUR", "A - B", "only A", "only B", "p (McNemar, exact)",
+            "A amount", "B amount", "A - B amount [95 % CI]", "more A", "more B", "p (Wilcoxon)"]  # fmt: skip
     lines = [_row(head), _row(["---"] * 3 + ["---:"] * (len(head) - 3))]
     for group, c in comparisons:
         diff = c.difference
@@ -283,11 +290,28 @@ def paired_table(comparisons: list[tuple[Group, PairedComparison]], policies: Se
                 [
                     GROUP_TITLES[group], labels[c.a], labels[c.b], str(c.pairs), _pct(c.sur_a), _pct(c.sur_b),
                     "-" if diff is None else f"{100 * diff:+.0f} pts", str(c.only_a), str(c.only_b),
-                    f"{c.p_value:.3g}",
+                    f"{c.p_value:.3g}", *_amount_cells(c.amounts),
                 ]
             )
         )  # fmt: skip
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\n" + AMOUNT_NOTE
+
+
+#: under the paired table: what its amount columns are
+AMOUNT_NOTE = (
+    "Amount: the mean % of the bowl's volume a shared scoop carried (an unrun scoop: 0); A - B with its "
+    "95 % t-interval over the shared scoops; more A / more B: the scoops where one carried more; "
+    "p: Wilcoxon's signed-rank test (two-sided). Where both succeed on nearly every scoop, this is where "
+    "they differ."
+)
+
+
+def _amount_cells(a: PairedAmounts | None) -> list[str]:
+    if a is None:
+        return ["-"] * 6
+    ci = "" if a.difference_ci is None else f" [{100 * a.difference_ci[0]:+.2f}, {100 * a.difference_ci[1]:+.2f}]"
+    return [f"{100 * a.mean_a:.2f}%", f"{100 * a.mean_b:.2f}%", f"{100 * a.difference:+.2f} pts{ci}",
+            str(a.more_a), str(a.more_b), f"{a.p_value:.3g}"]  # fmt: skip
 
 
 def _episodes(cells: list[CellStats]) -> str:

@@ -8,11 +8,17 @@ Two policies evaluated on the same seeds face the same scenes, scoop for scoop. 
 then judged on the pairs where exactly one succeeded (the discordant pairs), with McNemar's exact
 test: under "no difference" each discordant pair favours either policy with probability 1/2, so the
 two-sided p-value is a binomial tail of the smaller count.
+
+Where both policies succeed on nearly every scoop, success says little; how much each scoop
+carried still differs. The amounts of a shared scoop are paired the same way: their mean
+difference gets a 95 % t-interval over the pairs, and the Wilcoxon signed-rank test (exact at
+small n, scipy) judges whether one policy tends to scoop more.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -47,6 +53,71 @@ def mcnemar_exact_p(only_a: int, only_b: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
+def mean_difference_interval(diffs: Sequence[float]) -> tuple[float, float, float] | None:
+    """(mean, lo, hi) of paired differences, with Student's t 95 % interval; None for fewer than 2."""
+    n = len(diffs)
+    if n < 2:
+        return None
+    from scipy.stats import t
+
+    mean = math.fsum(diffs) / n
+    sd = math.sqrt(math.fsum((d - mean) ** 2 for d in diffs) / (n - 1))
+    half = float(t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def wilcoxon_p(diffs: Sequence[float]) -> float:
+    """Two-sided Wilcoxon signed-rank p-value of paired differences, zero differences left out
+    (Wilcoxon's own rule); 1.0 when no difference is non-zero."""
+    nonzero = [d for d in diffs if d != 0.0]
+    if not nonzero:
+        return 1.0
+    from scipy.stats import wilcoxon
+
+    return float(wilcoxon(nonzero, alternative="two-sided").pvalue)
+
+
+@dataclass(frozen=True)
+class PairedAmounts:
+    """How much ``a`` and ``b`` scooped on the scoops they share (fractions of the bowl's volume;
+    an unrun scoop carried nothing)."""
+
+    pairs: int
+    mean_a: float
+    mean_b: float
+    more_a: int  # pairs where a carried more
+    more_b: int
+    difference_ci: tuple[float, float] | None  # 95 % t-interval of the mean of a - b
+    p_value: float  # Wilcoxon signed-rank, two-sided
+
+    @property
+    def difference(self) -> float:
+        return self.mean_a - self.mean_b
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "difference": self.difference}
+
+
+def paired_amounts(amounts_a: dict[Any, float], amounts_b: dict[Any, float]) -> PairedAmounts | None:
+    """The amounts of the keys both have (None when they share none)."""
+    keys = sorted(amounts_a.keys() & amounts_b.keys(), key=repr)
+    if not keys:
+        return None
+    a = [amounts_a[k] for k in keys]
+    b = [amounts_b[k] for k in keys]
+    diffs = [x - y for x, y in zip(a, b, strict=True)]
+    iv = mean_difference_interval(diffs)
+    return PairedAmounts(
+        pairs=len(keys),
+        mean_a=math.fsum(a) / len(a),
+        mean_b=math.fsum(b) / len(b),
+        more_a=sum(d > 0 for d in diffs),
+        more_b=sum(d < 0 for d in diffs),
+        difference_ci=None if iv is None else (iv[1], iv[2]),
+        p_value=wilcoxon_p(diffs),
+    )
+
+
 @dataclass(frozen=True)
 class PairedComparison:
     """Policy ``a`` against ``b`` on the scoops they share (same condition, seed and scoop index)."""
@@ -58,6 +129,7 @@ class PairedComparison:
     only_a: int
     only_b: int
     neither: int
+    amounts: PairedAmounts | None = None  # how much each scooped on the shared scoops
 
     @property
     def sur_a(self) -> float | None:
@@ -79,6 +151,7 @@ class PairedComparison:
     def as_dict(self) -> dict[str, Any]:
         return {
             **asdict(self),
+            "amounts": None if self.amounts is None else self.amounts.as_dict(),
             "sur_a": self.sur_a,
             "sur_b": self.sur_b,
             "difference": self.difference,
@@ -86,11 +159,21 @@ class PairedComparison:
         }
 
 
-def paired(a: str, b: str, outcomes_a: dict[Any, bool], outcomes_b: dict[Any, bool]) -> PairedComparison:
+def paired(
+    a: str,
+    b: str,
+    outcomes_a: dict[Any, bool],
+    outcomes_b: dict[Any, bool],
+    amounts_a: dict[Any, float] | None = None,
+    amounts_b: dict[Any, float] | None = None,
+) -> PairedComparison:
     """Compare two policies' outcomes, each keyed by what makes a pair (a scoop's condition, seed and
-    index); keys only one of them has are left out."""
+    index); keys only one of them has are left out. With ``amounts_*`` (the same keys: how much each
+    scoop carried) the amounts are compared on the shared scoops too."""
     keys = outcomes_a.keys() & outcomes_b.keys()
     both = sum(outcomes_a[k] and outcomes_b[k] for k in keys)
     only_a = sum(outcomes_a[k] and not outcomes_b[k] for k in keys)
     only_b = sum(outcomes_b[k] and not outcomes_a[k] for k in keys)
-    return PairedComparison(a, b, len(keys), both, only_a, only_b, len(keys) - both - only_a - only_b)
+    amounts = None if amounts_a is None or amounts_b is None else paired_amounts(
+        {k: amounts_a[k] for k in keys}, {k: amounts_b[k] for k in keys})
+    return PairedComparison(a, b, len(keys), both, only_a, only_b, len(keys) - both - only_a - only_b, amounts)

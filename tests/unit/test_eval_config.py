@@ -245,6 +245,15 @@ def test_paired_comparisons_pair_scoops_by_seed_and_count_unrun_ones_as_failures
     report = markdown_report(cells, group_stats(cells), [("expert", "e"), ("bc", "b")], "hdr", [("seen", c)])
     assert "## Paired on shared seeds" in report
     assert "| seen | expert | bc | 3 | 67% | 33% | +33 pts | 1 | 0 |" in report
+    # the amounts of the same 3 scoops (bc's unrun scoop carried nothing), in the same row
+    scooped = {(r.policy, r.episode): (r.scoops[0].scooped_fraction if r.scoops else 0.0) for r in recs
+               if r.group == "seen"}
+    amt = c.amounts
+    assert amt is not None and amt.pairs == 3
+    assert amt.mean_b == pytest.approx(sum(scooped["bc", i] for i in range(3)) / 3)
+    assert amt.difference == pytest.approx(sum(scooped["expert", i] - scooped["bc", i] for i in range(3)) / 3)
+    assert f"| {100 * amt.mean_a:.2f}% | {100 * amt.mean_b:.2f}% | {100 * amt.difference:+.2f} pts [" in report
+    assert "Wilcoxon's signed-rank test" in report
 
 
 def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:

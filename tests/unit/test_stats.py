@@ -53,3 +53,28 @@ def test_paired_uses_only_shared_keys() -> None:
     assert d["p_value"] == 1.0 and d["a"] == "a"
     empty = paired("a", "b", {}, b)
     assert empty.pairs == 0 and empty.sur_a is None and empty.difference is None
+
+
+def test_paired_amounts_give_the_mean_difference_its_interval_and_a_signed_rank_test() -> None:
+    from scipy.stats import ttest_rel, wilcoxon
+
+    from imrl_ctrl.stats import paired_amounts, wilcoxon_p
+
+    a = {k: 0.02 + 0.001 * k for k in range(12)}
+    b = {k: 0.015 + 0.0013 * (k % 5) for k in range(12)} | {"only b": 1.0}
+    r = paired_amounts(a, b)
+    assert r is not None and r.pairs == 12  # the key only b has is left out
+    diffs = [a[k] - b[k] for k in range(12)]
+    assert r.difference == pytest.approx(sum(diffs) / 12) and r.more_a == sum(d > 0 for d in diffs)
+    lo, hi = r.difference_ci or (0.0, 0.0)
+    assert lo < r.difference < hi and (lo + hi) / 2 == pytest.approx(r.difference)
+    # the interval excludes 0 exactly when the paired t-test rejects at 5 %
+    assert (lo > 0 or hi < 0) == (ttest_rel(list(a.values())[:12], [b[k] for k in range(12)]).pvalue < 0.05)
+    assert r.p_value == pytest.approx(wilcoxon(diffs).pvalue)
+    assert wilcoxon_p([0.0, 0.0]) == 1.0 and wilcoxon_p([0.0, 1.0, 2.0, 3.0]) == pytest.approx(wilcoxon([1.0, 2.0, 3.0]).pvalue)
+    same = paired_amounts({1: 0.5}, {1: 0.5})
+    assert same is not None and same.difference_ci is None and same.p_value == 1.0  # one pair: no interval
+    assert paired_amounts({1: 0.5}, {2: 0.5}) is None
+    cmp = paired("a", "b", {1: True, 2: True}, {1: True, 2: True}, {1: 0.03, 2: 0.02}, {1: 0.01, 2: 0.01, 3: 0.0})
+    assert cmp.difference == 0 and cmp.amounts is not None and cmp.amounts.difference == pytest.approx(0.015)
+    assert cmp.as_dict()["amounts"]["more_a"] == 2

@@ -23,7 +23,7 @@ from typing import Any
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
 from imrl_ctrl.sim.metrics import FALLBACK_PHASE
-from imrl_ctrl.stats import PairedAmounts, PairedComparison, paired, wilson_interval
+from imrl_ctrl.stats import PairedAmounts, PairedComparison, mean_interval, paired, wilson_interval
 
 GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
 NOTES = (
@@ -69,6 +69,7 @@ class CellStats:
     sur_ci: Interval | None = None  # Wilson 95 % intervals over the planned scoops
     sfr_ci: Interval | None = None
     collision_ci: Interval | None = None
+    afs_ci: Interval | None = None  # t 95 % interval of the AFS shown: over the scoops, or the runs' totals
     fallbacks: int = 0  # scoops a learned policy ended on its fallback scoop (policy_phase "fallback")
     fallback_successes: int = 0  # of those, the successful ones
 
@@ -100,6 +101,10 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
         return wilson_interval(count, planned) if planned else None
 
     run_total = sum(s.scooped_fraction for s in scoops)  # summed over the runs' scoops
+    if c.group == "afs":  # the runs' totals (one run: no interval)
+        afs_iv = mean_interval([sum(s.scooped_fraction for s in r.scoops) for r in records])
+    else:  # every planned scoop, an unrun one carried nothing
+        afs_iv = mean_interval([s.scooped_fraction for s in scoops] + [0.0] * missing)
     acts = [r.act_ms_p50 for r in records if r.act_ms_p50 is not None]
     return CellStats(
         group=c.group,
@@ -125,6 +130,7 @@ def cell_stats(c: Condition, policy: str, records: list[EpisodeRecord]) -> CellS
         sur_ci=ci(successes),
         sfr_ci=ci(failures),
         collision_ci=ci(collisions),
+        afs_ci=None if afs_iv is None else (max(0.0, afs_iv[1]), afs_iv[2]),
         fallbacks=len(fell_back),
         fallback_successes=sum(s.success for s in fell_back),
     )

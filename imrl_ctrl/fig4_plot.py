@@ -5,7 +5,8 @@ config, ``imrl-eval --ablation``) are drawn against it in the ablation panel, ev
 baselines, the expert) against it in the others.
 
 - (a)-(c) the seen bowls, per food: SUR and SFR with Wilson 95 % whiskers, and AFS, the mean per
-  scoop of the seen conditions beside the AFS run's total (the paper's 10-scoop AFS);
+  scoop of the seen conditions beside the AFS run's total (the paper's 10-scoop AFS), with t 95 %
+  whiskers (over a condition's scoops; over the runs' totals, so none for a single run);
 - (d) generalization: SUR on the unseen conditions per bowl (pooled over the foods), per food
   (pooled over the bowls) and over all of them;
 - (e) ablations: SUR on seen, unseen and the AFS run's scoops, pooled, the reference against its
@@ -57,23 +58,25 @@ class _Series:
     values: list[Pooled]
 
 
-def _bars(ax: Any, ticks: Sequence[str], series: Sequence[_Series], ylabel: str, *, whiskers: bool = True) -> None:
-    """Grouped bars, one group per tick and one bar per series, in %; Wilson whiskers where known."""
+def _bars(ax: Any, ticks: Sequence[str], series: Sequence[_Series], ylabel: str, *, rates: bool = True) -> None:
+    """Grouped bars, one group per tick and one bar per series, in %; whiskers where an interval is
+    known (Wilson's for rates, on a 0-105 % axis; a t-interval for amounts)."""
     width = 0.8 / max(len(series), 1)
     for j, s in enumerate(series):
         pos = [i + (j - (len(series) - 1) / 2) * width for i in range(len(ticks))]
         ys = [math.nan if v.rate is None else 100 * v.rate for v in s.values]
         ax.bar(pos, ys, width=width * 0.95, color=s.color, label=s.label)
-        if whiskers:
-            lo = [0.0 if v.ci is None else y - 100 * v.ci[0] for v, y in zip(s.values, ys, strict=True)]
-            hi = [0.0 if v.ci is None else 100 * v.ci[1] - y for v, y in zip(s.values, ys, strict=True)]
-            ax.errorbar(pos, ys, yerr=[lo, hi], fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)
+        known = [(x, y, v.ci) for x, y, v in zip(pos, ys, s.values, strict=True) if v.ci is not None]
+        if known:  # a bar without an interval gets no whisker (not a zero-width one)
+            ax.errorbar([k[0] for k in known], [k[1] for k in known],
+                        yerr=[[y - 100 * ci[0] for _, y, ci in known], [100 * ci[1] - y for _, y, ci in known]],
+                        fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)  # fmt: skip
     ax.set_xticks(range(len(ticks)))
     ax.set_xticklabels([textwrap.fill(t, 14) for t in ticks], fontsize=8)
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
     ax.set_axisbelow(True)
-    if whiskers:
+    if rates:
         ax.set_ylim(0, 105)
 
 
@@ -162,18 +165,20 @@ def write_fig4(
 
     def afs_values(p: str) -> list[Pooled]:
         out = []
-        for f in seen_foods:
-            mine = [c.afs_per_scoop for c in select("seen", p, food=f) if c.afs_per_scoop is not None]
-            out.append(Pooled(sum(mine) / len(mine) if mine else None, None, 0))
-        totals = [c.afs_total for c in afs_cells if c.policy == p and c.afs_total is not None]
-        return out + ([Pooled(sum(totals) / len(totals) if totals else None, None, 0)] if afs_cells else [])
+        for f in seen_foods:  # one seen bowl: one cell, with its interval (several: their mean, none)
+            mine = [c for c in select("seen", p, food=f) if c.afs_per_scoop is not None]
+            mean = sum(c.afs_per_scoop or 0.0 for c in mine) / len(mine) if mine else None
+            out.append(Pooled(mean, mine[0].afs_ci if len(mine) == 1 else None, 0))
+        runs = [c for c in afs_cells if c.policy == p and c.afs_total is not None]
+        total = sum(c.afs_total or 0.0 for c in runs) / len(runs) if runs else None
+        return out + ([Pooled(total, runs[0].afs_ci if len(runs) == 1 else None, 0)] if afs_cells else [])
 
     afs_ticks = [f"{f} (per scoop)" for f in seen_foods]
     if afs_cells:
         afs_ticks.append(f"{afs_cells[0].food}: {afs_cells[0].scoops_per_episode} scoops (total)")
     if "c" in present:
         ax_afs = axes["c"]
-        _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", whiskers=False)
+        _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", rates=False)
         ax_afs.set_title("(c) amount of food scooped", fontsize=10)
 
     if "d" in present:

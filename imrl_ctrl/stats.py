@@ -53,15 +53,16 @@ def mcnemar_exact_p(only_a: int, only_b: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def mean_difference_interval(diffs: Sequence[float]) -> tuple[float, float, float] | None:
-    """(mean, lo, hi) of paired differences, with Student's t 95 % interval; None for fewer than 2."""
-    n = len(diffs)
+def mean_interval(values: Sequence[float]) -> tuple[float, float, float] | None:
+    """(mean, lo, hi): the mean of ``values`` (amounts, or paired differences) with Student's t 95 %
+    interval; None for fewer than 2 values."""
+    n = len(values)
     if n < 2:
         return None
     from scipy.stats import t
 
-    mean = math.fsum(diffs) / n
-    sd = math.sqrt(math.fsum((d - mean) ** 2 for d in diffs) / (n - 1))
+    mean = math.fsum(values) / n
+    sd = math.sqrt(math.fsum((d - mean) ** 2 for d in values) / (n - 1))
     half = float(t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
     return mean, mean - half, mean + half
 
@@ -106,7 +107,7 @@ def paired_amounts(amounts_a: dict[Any, float], amounts_b: dict[Any, float]) -> 
     a = [amounts_a[k] for k in keys]
     b = [amounts_b[k] for k in keys]
     diffs = [x - y for x, y in zip(a, b, strict=True)]
-    iv = mean_difference_interval(diffs)
+    iv = mean_interval(diffs)
     return PairedAmounts(
         pairs=len(keys),
         mean_a=math.fsum(a) / len(a),

@@ -256,6 +256,22 @@ def test_paired_comparisons_pair_scoops_by_seed_and_count_unrun_ones_as_failures
     assert "Wilcoxon's signed-rank test" in report
 
 
+def test_a_cells_afs_has_a_t_interval_over_its_scoops_or_its_runs_totals() -> None:
+    from imrl_ctrl.stats import mean_interval
+
+    recs = [_record(SEEN, "bc", i, [_scoop(0, frac=f)]) for i, f in enumerate([0.01, 0.02, 0.04])]
+    recs.append(_record(SEEN, "bc", 3, []))  # an unrun scoop carried nothing
+    (cell,) = aggregate([SEEN], ["bc"], recs)
+    iv = mean_interval([0.01, 0.02, 0.04, 0.0])
+    assert iv is not None and cell.afs_per_scoop == pytest.approx(iv[0])
+    assert cell.afs_ci == pytest.approx((max(0.0, iv[1]), iv[2])) and cell.afs_ci[0] >= 0.0  # clipped at 0
+    one_run = [_record(AFS, "bc", 0, [_scoop(k, frac=0.01) for k in range(AFS.scoops)])]
+    assert aggregate([AFS], ["bc"], one_run)[0].afs_ci is None  # one run's total: no interval
+    two = [*one_run, _record(AFS, "bc", 1, [_scoop(k, frac=0.02) for k in range(AFS.scoops)])]
+    lo, hi = aggregate([AFS], ["bc"], two)[0].afs_ci or (0.0, 0.0)
+    assert lo < AFS.scoops * 0.015 < hi
+
+
 def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
     conds = conditions(_cfg())
     recs = [

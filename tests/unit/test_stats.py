@@ -71,7 +71,8 @@ def test_paired_amounts_give_the_mean_difference_its_interval_and_a_signed_rank_
     # the interval excludes 0 exactly when the paired t-test rejects at 5 %
     assert (lo > 0 or hi < 0) == (ttest_rel(list(a.values())[:12], [b[k] for k in range(12)]).pvalue < 0.05)
     assert r.p_value == pytest.approx(wilcoxon(diffs).pvalue)
-    assert wilcoxon_p([0.0, 0.0]) == 1.0 and wilcoxon_p([0.0, 1.0, 2.0, 3.0]) == pytest.approx(wilcoxon([1.0, 2.0, 3.0]).pvalue)
+    assert wilcoxon_p([0.0, 0.0]) == 1.0
+    assert wilcoxon_p([0.0, 1.0, 2.0, 3.0]) == pytest.approx(wilcoxon([1.0, 2.0, 3.0]).pvalue)  # zeros left out
     same = paired_amounts({1: 0.5}, {1: 0.5})
     assert same is not None and same.difference_ci is None and same.p_value == 1.0  # one pair: no interval
     assert paired_amounts({1: 0.5}, {2: 0.5}) is None

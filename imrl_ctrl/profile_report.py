@@ -68,7 +68,54 @@ def markdown(profile: dict[str, Any]) -> str:
         ratio = profile["ratios"].get(name)
         shown = "" if ratio is None or not math.isfinite(ratio) else f"{ratio:.1f}x"
         lines.append(f"| {name} | {f(s['p50'])} | {f(s['p99'])} | {shown} |")
+    sp = profile.get("slowest_plans") or {}
+    if sp:
+        lines += ["", "| plans (plans.csv) | n | plan ms | validate ms | level IK ms | timing ms | certify ms | "
+                  "configurations checked |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for key, label in (("all", "all"), ("slowest", f"the slowest (>= p{100 * sp['quantile']:g}, "
+                                                      f"{f(sp['cut_ms'])} ms)")):
+            m = sp[key]
+            lines.append(f"| {label} | {m['plans']} | {f(m['plan_ms'])} | {f(m['validate_ms'])} | "
+                         f"{f(m['level_ik_ms'])} | {f(m['timing_ms'])} | {f(m['certify_ms'])} | {f(m['samples'])} |")
     return "\n".join(lines) + "\n"
+
+
+PLAN_COLUMNS = ("t_s", "plan_ms", "validate_ms", "level_ik_ms", "timing_ms", "certify_ms", "samples", "outcome")
+
+
+def write_plans_csv(path: Path, log: list[tuple[float, float, float, str]],
+                    stages: list[tuple[float, float, float, float, int]]) -> Path:
+    """plans.csv: one row per plan, its wall time and the layer's stages in it (PLAN_COLUMNS)."""
+    import csv
+
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(PLAN_COLUMNS)
+        for (t, total, _, outcome), (val, ik, timing, cert, n) in zip(log, stages, strict=True):
+            w.writerow([f"{t:.4f}", f"{1e3 * total:.3f}", f"{1e3 * val:.3f}", f"{1e3 * ik:.3f}",
+                        f"{1e3 * timing:.3f}", f"{1e3 * cert:.3f}", n, outcome])  # fmt: skip
+    return path
+
+
+def slowest_plans(log: list[tuple[float, float, float, str]],
+                  stages: list[tuple[float, float, float, float, int]], quantile: float = 0.99) -> dict[str, Any]:
+    """Where the slowest plans (at or over the ``quantile`` of plan time) spend it, against all plans:
+    the mean of each stage [ms] and of the configurations checked (profile.json's ``slowest_plans``)."""
+    if not log:
+        return {}
+    total = np.array([r[1] for r in log]) * 1e3
+    st = np.array([s[:4] for s in stages], dtype=float).reshape(-1, 4) * 1e3
+    n = np.array([s[4] for s in stages], dtype=float)
+    cut = float(np.quantile(total, quantile))
+    slow = total >= cut
+
+    def means(mask: NDArray[np.bool_]) -> dict[str, float]:
+        return {"plan_ms": float(total[mask].mean()), "validate_ms": float(st[mask, 0].mean()),
+                "level_ik_ms": float(st[mask, 1].mean()), "timing_ms": float(st[mask, 2].mean()),
+                "certify_ms": float(st[mask, 3].mean()), "samples": float(n[mask].mean()),
+                "plans": int(mask.sum())}  # fmt: skip
+
+    return {"quantile": quantile, "cut_ms": cut, "slowest": means(slow), "all": means(np.ones_like(slow))}
 
 
 def plot(profile: dict[str, Any], series: dict[str, FloatArray], plans: FloatArray, out: Path) -> list[Path]:

@@ -116,6 +116,9 @@ class RealtimeExecutor(Lifecycle):
         self.level_ik_s: list[float] = []
         #: per plan: (time [s], plan wall time [s], certification [s], outcome) for timelines
         self.plan_log: list[tuple[float, float, float, str]] = []
+        #: per plan, in plan_log's order: the layer's stage times [s] (validate, level IK, timing,
+        #: certify) and the configurations certification checked (imrl-profile's plans.csv)
+        self.plan_stages: list[tuple[float, float, float, float, int]] = []
         self.segments_sent: dict[int, tuple[float, float, float]] = {}  # id -> (t_obs, t_sent, switch_t)
         self._sent: Segment | None = None
         self._snap: Any = None
@@ -397,6 +400,7 @@ class RealtimeExecutor(Lifecycle):
             self.level_ik_s.append(tm.level_ik)
         outcome = plan.verdict.outcome.value if plan.verdict.outcome is not None else ""
         self.plan_log.append((t_plan, t3 - t2, tm.timing + tm.certify, outcome))
+        self.plan_stages.append((tm.validate, tm.level_ik, tm.timing, tm.certify, tm.samples))
         tm.clear()
         self._record_plan(t_plan, plan)
         seg = plan.segment

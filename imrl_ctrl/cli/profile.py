@@ -111,7 +111,7 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
     from tqdm import tqdm
 
     from imrl_ctrl.episode import run_scoops
-    from imrl_ctrl.profile_report import markdown, percentiles, plot
+    from imrl_ctrl.profile_report import markdown, percentiles, plot, slowest_plans, write_plans_csv
     from imrl_ctrl.telemetry import Telemetry
 
     print(f"imrl-profile: {args.duration:.0f} s real time, policy {desc}, food {food.name}, stress {args.stress}")
@@ -204,6 +204,7 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
         "warm_up_s": ex.warm_up_s,
         **{k: percentiles(v) for k, v in series.items() if k != "t_s"},
         "bare_us": bare,
+        "slowest_plans": slowest_plans(ex.plan_log, ex.plan_stages),
     }
     st = profile["servo_tick_us"]["p50"]
     profile["ratios"] = {
@@ -218,12 +219,14 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
     }
     (out / "profile.json").write_text(json.dumps(profile, indent=2, default=float))
     tel.save(out)  # telemetry.npz (one row per servo tick) and events.jsonl, to dig into
+    write_plans_csv(out / "plans.csv", ex.plan_log, ex.plan_stages)
     table = markdown(profile)
     (out / "profile.md").write_text("# imrl-profile\n\n" + table)
     plans = np.array([(t, ms, 1.0 if o in ("accepted", "modified") else 0.0) for t, ms, _, o in ex.plan_log])
     pngs = plot(profile, series, plans.reshape(-1, 3), out)
     print(table)
-    print(f"wrote {out}/profile.json, profile.md, telemetry.npz, events.jsonl, " + ", ".join(p.name for p in pngs))
+    names = ", ".join(p.name for p in pngs)
+    print(f"wrote {out}/profile.json, profile.md, plans.csv, telemetry.npz, events.jsonl, {names}")
     if fault:
         print(f"imrl-profile: the run FAULTED: {fault}", file=sys.stderr)
         return 1

@@ -179,5 +179,16 @@ def test_imrl_profile_writes_its_distributions_and_plots(tmp_path: Path) -> None
     assert 0.0 <= prof["missed_deadline_fraction"] < 1.0 and prof["safety"] == "default"
     assert {"ruckig calculate + sample", "fcl_collide", "mj_kinematics"} <= set(prof["bare_us"])
     assert "| servo tick lateness |" in (out / "profile.md").read_text()
+    import csv
+
+    with (out / "plans.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == prof["certify_ms"]["n"]  # one row per plan, its stages within its wall time
+    assert all(float(r["certify_ms"]) + float(r["timing_ms"]) <= float(r["plan_ms"]) + 1e-3 for r in rows)
+    assert any(int(r["samples"]) > 0 for r in rows) and {r["outcome"] for r in rows} <= {
+        "accepted", "modified", "rejected", ""}  # fmt: skip
+    sp = prof["slowest_plans"]
+    assert sp["all"]["plans"] == len(rows) and sp["slowest"]["plan_ms"] >= sp["all"]["plan_ms"]
+    assert "| the slowest (>= p99" in (out / "profile.md").read_text()
     for png in ("latency.png", "timeline.png"):
         assert (out / png).stat().st_size > 10_000

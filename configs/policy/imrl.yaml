@@ -89,7 +89,7 @@ bc:
     demos: data/demos.hdf5     # imrl-record: 30 bowls (white_circular x cereal, jello, water) x 3 sequential scoops
     train_filter: train
     valid_filter: valid
-    success_only: true         # the expert's 9 unsuccessful training demos are left out (72 of 81 train)
+    success_only: true         # the expert's unsuccessful training demos are left out (71 of the 81 train)
     augment_copies: 0          # N > 0: the trunk also encodes N augmented copies of every frame (bc.data.augment:
                                # shift, crop, colour jitter, channel gain, blur; no flip); 4 was no better closed loop
   storage: fp16                # the deployable checkpoint's weights (the model is rounded to it before evaluation)

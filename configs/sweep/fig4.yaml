@@ -3,7 +3,7 @@
 #   imrl-food-images && imrl-record && imrl-sweep configs/sweep/fig4.yaml
 # On the 2-core CPU machine each run trains in about 11 min (imagenet_frozen, scone_like and
 # no_geometric, which train less, in 2-5 min; vis in seconds) and each policy's eval takes about
-# 30 min: about 5 h in all.
+# 30 min (45 with 20 episodes per unseen condition): about 6 h in all.
 # The baselines' rows: imagenet_frozen (the paper's pretrained feature extractor), scone_like (RGB
 # frames and joints only: no representation learning, no scoop point, no geometry, joint targets)
 # and vis (Sundaresan et al.'s Vis: visual information only, the demos' median scoop replayed open

@@ -180,8 +180,8 @@ def plan_runs(cfg: SweepConfig, out: Path) -> list[TrainRun]:
 def check_kept_runs(runs: list[TrainRun]) -> list[str]:
     """Before any run trains: ConfigError when a run folder that exists (finished, kept, or to be
     resumed) was trained on other data than its config reads now (imrl_ctrl.provenance), so a sweep
-    never keeps results of an earlier recording beside today's. Returns a warning per finished run
-    whose folder records no inputs (trained before imrl-train wrote inputs.json)."""
+    never keeps results of an earlier recording beside today's. Returns a warning per run folder
+    that records no inputs (trained before imrl-train wrote inputs.json)."""
     from imrl_ctrl.cli.train import run_inputs
     from imrl_ctrl.provenance import recorded_inputs, require_same_inputs
 
@@ -190,9 +190,9 @@ def check_kept_runs(runs: list[TrainRun]) -> list[str]:
         if not r.folder.is_dir():
             continue
         if recorded_inputs(r.folder) is None:
-            if r.finished:
-                warnings.append(f"run {r.name}: {r.folder} records no inputs.json, so which data it was trained on "
-                                "cannot be told; kept as finished (move it away to retrain it)")
+            kept = "kept as finished" if r.finished else "resumed"
+            warnings.append(f"run {r.name}: {r.folder} records no inputs.json, so which data it was trained on "
+                            f"cannot be told; {kept} (move it away to train it afresh)")
             continue
         require_same_inputs(r.folder, run_inputs(list(r.argv)), f"run {r.name}:")
     return warnings

@@ -3,8 +3,9 @@
 A run folder records, for every data file its config names (the demos, the food images, a real
 photos CSV), the path, its size and its SHA-256 as they were when training started. ``imrl-train
 --resume`` and ``imrl-sweep`` (which keeps finished runs) compare them with the files as they are
-now, so a run trained on an earlier recording is never kept, resumed or evaluated as if it were
-trained on today's: they stop with a ConfigError that names the file and the folder to move away.
+now, so a run trained on an earlier recording is never kept or resumed (nor evaluated by the
+sweep) as if it were trained on today's: they stop with a ConfigError that names the file and the
+folder to move away.
 """
 
 from __future__ import annotations
@@ -19,19 +20,21 @@ from imrl_ctrl.config import ConfigError
 INPUTS_FILE = "inputs.json"
 FORMAT = "imrl-inputs/1"
 _CHUNK = 1 << 22
+#: (resolved path, size, mtime) -> SHA-256: a sweep hashes each data file once per process
+_DIGESTS: dict[tuple[str, int, int], str] = {}
 
 
-def file_digest(path: Path, _cache: dict[tuple[str, int, int], str] = {}) -> dict[str, Any]:  # noqa: B006
+def file_digest(path: Path) -> dict[str, Any]:
     """``{"path", "bytes", "sha256"}`` of a file (cached per path, size and mtime in this process)."""
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _cache:
+    if key not in _DIGESTS:
         h = hashlib.sha256()
         with path.open("rb") as f:
             while chunk := f.read(_CHUNK):
                 h.update(chunk)
-        _cache[key] = h.hexdigest()
-    return {"path": str(path), "bytes": st.st_size, "sha256": _cache[key]}
+        _DIGESTS[key] = h.hexdigest()
+    return {"path": str(path), "bytes": st.st_size, "sha256": _DIGESTS[key]}
 
 
 def config_inputs(cfg: Any, stage: str) -> list[Path]:

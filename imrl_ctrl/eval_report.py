@@ -225,9 +225,10 @@ def paired_comparisons(
         mine = outcomes.setdefault((r.group, r.policy), {})
         carried = amounts.setdefault((r.group, r.policy), {})
         for j in range(r.planned_scoops):
+            scoop = (*key, r.episode, r.seed, j)
             ran = j < len(r.scoops)
-            mine[(*key, r.episode, r.seed, j)] = ran and r.scoops[j].success
-            carried[(*key, r.episode, r.seed, j)] = r.scoops[j].scooped_fraction if ran else 0.0
+            mine[scoop] = ran and r.scoops[j].success
+            carried[scoop] = r.scoops[j].scooped_fraction if ran else 0.0
     out = []
     for group in dict.fromkeys(c.group for c in conds):
         ref = outcomes.get((group, policies[0]), {}) if policies else {}

@@ -7,11 +7,15 @@ distribution, next to its budget.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from imrl_ctrl.realtime import PlanRecord
 
 FloatArray = NDArray[np.float64]
 PCTS = (("p50", 50.0), ("p90", 90.0), ("p99", 99.0), ("p999", 99.9))
@@ -83,37 +87,33 @@ def markdown(profile: dict[str, Any]) -> str:
 PLAN_COLUMNS = ("t_s", "plan_ms", "validate_ms", "level_ik_ms", "timing_ms", "certify_ms", "samples", "outcome")
 
 
-def write_plans_csv(path: Path, log: list[tuple[float, float, float, str]],
-                    stages: list[tuple[float, float, float, float, int]]) -> Path:
+def write_plans_csv(path: Path, log: Sequence[PlanRecord]) -> Path:
     """plans.csv: one row per plan, its wall time and the layer's stages in it (PLAN_COLUMNS)."""
     import csv
 
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(PLAN_COLUMNS)
-        for (t, total, _, outcome), (val, ik, timing, cert, n) in zip(log, stages, strict=True):
-            w.writerow([f"{t:.4f}", f"{1e3 * total:.3f}", f"{1e3 * val:.3f}", f"{1e3 * ik:.3f}",
-                        f"{1e3 * timing:.3f}", f"{1e3 * cert:.3f}", n, outcome])  # fmt: skip
+        for r in log:
+            w.writerow([f"{r.t:.4f}", f"{1e3 * r.wall_s:.3f}", f"{1e3 * r.validate_s:.3f}", f"{1e3 * r.level_ik_s:.3f}",
+                        f"{1e3 * r.timing_s:.3f}", f"{1e3 * r.certify_s:.3f}", r.samples, r.outcome])  # fmt: skip
     return path
 
 
-def slowest_plans(log: list[tuple[float, float, float, str]],
-                  stages: list[tuple[float, float, float, float, int]], quantile: float = 0.99) -> dict[str, Any]:
+def slowest_plans(log: Sequence[PlanRecord], quantile: float = 0.99) -> dict[str, Any]:
     """Where the slowest plans (at or over the ``quantile`` of plan time) spend it, against all plans:
     the mean of each stage [ms] and of the configurations checked (profile.json's ``slowest_plans``)."""
     if not log:
         return {}
-    total = np.array([r[1] for r in log]) * 1e3
-    st = np.array([s[:4] for s in stages], dtype=float).reshape(-1, 4) * 1e3
-    n = np.array([s[4] for s in stages], dtype=float)
-    cut = float(np.quantile(total, quantile))
-    slow = total >= cut
+    ms = {k: np.array([getattr(r, f"{k}_s") for r in log]) * 1e3
+          for k in ("wall", "validate", "level_ik", "timing", "certify")}  # fmt: skip
+    n = np.array([r.samples for r in log], dtype=float)
+    cut = float(np.quantile(ms["wall"], quantile))
+    slow = ms["wall"] >= cut
 
     def means(mask: NDArray[np.bool_]) -> dict[str, float]:
-        return {"plan_ms": float(total[mask].mean()), "validate_ms": float(st[mask, 0].mean()),
-                "level_ik_ms": float(st[mask, 1].mean()), "timing_ms": float(st[mask, 2].mean()),
-                "certify_ms": float(st[mask, 3].mean()), "samples": float(n[mask].mean()),
-                "plans": int(mask.sum())}  # fmt: skip
+        return {**{("plan_ms" if k == "wall" else f"{k}_ms"): float(v[mask].mean()) for k, v in ms.items()},
+                "samples": float(n[mask].mean()), "plans": int(mask.sum())}  # fmt: skip
 
     return {"quantile": quantile, "cut_ms": cut, "slowest": means(slow), "all": means(np.ones_like(slow))}
 

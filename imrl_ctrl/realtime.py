@@ -26,7 +26,7 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +68,20 @@ class WorldUnavailableError(RuntimeError):
 
 #: the policy side stops waiting on the servo's pipe this long before its tick (then sleeps precisely) [s]
 SERVO_WAKE_MARGIN_S = 0.001
+
+
+class PlanRecord(NamedTuple):
+    """One plan of the policy loop: times [s], the decisive verdict's outcome, and how many
+    configurations certification checked."""
+
+    t: float  # the executor clock when planning started
+    wall_s: float  # the whole plan (validation, level IK, timing, certification)
+    outcome: str  # accepted, modified, rejected ("" when the verdict has none)
+    validate_s: float
+    level_ik_s: float
+    timing_s: float
+    certify_s: float
+    samples: int
 
 
 class RealtimeExecutor(Lifecycle):
@@ -114,11 +128,9 @@ class RealtimeExecutor(Lifecycle):
         self.render_s: list[float] = []
         self.plan_s: list[float] = []
         self.level_ik_s: list[float] = []
-        #: per plan: (time [s], plan wall time [s], certification [s], outcome) for timelines
-        self.plan_log: list[tuple[float, float, float, str]] = []
-        #: per plan, in plan_log's order: the layer's stage times [s] (validate, level IK, timing,
-        #: certify) and the configurations certification checked (imrl-profile's plans.csv)
-        self.plan_stages: list[tuple[float, float, float, float, int]] = []
+        #: one record per plan: when, its wall time, its outcome and the layer's stages in it
+        #: (imrl-profile's timeline and plans.csv)
+        self.plan_log: list[PlanRecord] = []
         self.segments_sent: dict[int, tuple[float, float, float]] = {}  # id -> (t_obs, t_sent, switch_t)
         self._sent: Segment | None = None
         self._snap: Any = None
@@ -399,8 +411,8 @@ class RealtimeExecutor(Lifecycle):
         if tm.level_ik > 0.0:
             self.level_ik_s.append(tm.level_ik)
         outcome = plan.verdict.outcome.value if plan.verdict.outcome is not None else ""
-        self.plan_log.append((t_plan, t3 - t2, tm.timing + tm.certify, outcome))
-        self.plan_stages.append((tm.validate, tm.level_ik, tm.timing, tm.certify, tm.samples))
+        self.plan_log.append(PlanRecord(t_plan, t3 - t2, outcome, tm.validate, tm.level_ik, tm.timing, tm.certify,
+                                        tm.samples))
         tm.clear()
         self._record_plan(t_plan, plan)
         seg = plan.segment

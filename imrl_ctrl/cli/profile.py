@@ -204,7 +204,7 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
         "warm_up_s": ex.warm_up_s,
         **{k: percentiles(v) for k, v in series.items() if k != "t_s"},
         "bare_us": bare,
-        "slowest_plans": slowest_plans(ex.plan_log, ex.plan_stages),
+        "slowest_plans": slowest_plans(ex.plan_log),
     }
     st = profile["servo_tick_us"]["p50"]
     profile["ratios"] = {
@@ -219,10 +219,10 @@ def _run(args: Any, cfg: Any, bowl: Any, food: Any, robot: Any, policy: Any, des
     }
     (out / "profile.json").write_text(json.dumps(profile, indent=2, default=float))
     tel.save(out)  # telemetry.npz (one row per servo tick) and events.jsonl, to dig into
-    write_plans_csv(out / "plans.csv", ex.plan_log, ex.plan_stages)
+    write_plans_csv(out / "plans.csv", ex.plan_log)
     table = markdown(profile)
     (out / "profile.md").write_text("# imrl-profile\n\n" + table)
-    plans = np.array([(t, ms, 1.0 if o in ("accepted", "modified") else 0.0) for t, ms, _, o in ex.plan_log])
+    plans = np.array([(r.t, r.wall_s, 1.0 if r.outcome in ("accepted", "modified") else 0.0) for r in ex.plan_log])
     pngs = plot(profile, series, plans.reshape(-1, 3), out)
     print(table)
     names = ", ".join(p.name for p in pngs)

@@ -429,10 +429,21 @@ def markdown_report(
     )
 
 
+def _whisker(c: CellStats, attr: str) -> Interval | None:
+    """The interval eval.png draws on a cell's ``attr`` bar: Wilson's for SUR and SFR; for the AFS
+    per scoop the t-interval over the scoops of a seen or unseen cell. An AFS run's cell has none:
+    its ``afs_ci`` is over the runs' totals, not over the scoops its bar shows."""
+    if attr == "afs_per_scoop":
+        return c.afs_ci if c.group != "afs" else None
+    ci: Interval | None = getattr(c, f"{attr}_ci")
+    return ci
+
+
 def write_plot(cells: list[CellStats], policies: Sequence[str], path: Path, title: str) -> Path:
     """Three panels (SUR, SFR, AFS), x = conditions grouped seen / unseen / AFS, one bar colour per
-    policy, SUR and SFR with Wilson 95 % whiskers. AFS bars are the mean per scoop everywhere (one
-    scale); an AFS run's total is written over its bar.
+    policy, with 95 % whiskers (``_whisker``): Wilson's on SUR and SFR, a t-interval on the AFS per
+    scoop of seen and unseen conditions. AFS bars are the mean per scoop everywhere (one scale); an
+    AFS run's total is written over its bar.
     """
     import matplotlib
 
@@ -464,11 +475,12 @@ def write_plot(cells: list[CellStats], policies: Sequence[str], path: Path, titl
             ys = [math.nan if v is None else 100 * v for v in vals]
             pos = [xi + (j - (n_pol - 1) / 2) * width for xi in xs]
             ax.bar(pos, ys, width=width * 0.95, color=colors[j % len(colors)], label=labels[p])
-            cis = [getattr(by[(*cond, p)], f"{attr}_ci", None) for cond in conds]
-            if attr != "afs_per_scoop" and any(ci is not None for ci in cis):  # Wilson 95 % whiskers
-                lo = [0.0 if ci is None or math.isnan(y) else y - 100 * ci[0] for ci, y in zip(cis, ys, strict=True)]
-                hi = [0.0 if ci is None or math.isnan(y) else 100 * ci[1] - y for ci, y in zip(cis, ys, strict=True)]
-                ax.errorbar(pos, ys, yerr=[lo, hi], fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)
+            cis = [_whisker(by[(*cond, p)], attr) for cond in conds]
+            known = [(x, y, ci) for x, y, ci in zip(pos, ys, cis, strict=True) if ci is not None and not math.isnan(y)]
+            if known:  # a bar without an interval gets no whisker (not a zero-width one)
+                ax.errorbar([k[0] for k in known], [k[1] for k in known],
+                            yerr=[[y - 100 * ci[0] for _, y, ci in known], [100 * ci[1] - y for _, y, ci in known]],
+                            fmt="none", ecolor="0.2", elinewidth=0.8, capsize=2)  # fmt: skip
             if attr == "afs_per_scoop":
                 for xp, cond, y in zip(pos, conds, ys, strict=True):
                     total = by[(*cond, p)].afs_total

@@ -272,6 +272,20 @@ def test_a_cells_afs_has_a_t_interval_over_its_scoops_or_its_runs_totals() -> No
     assert lo < AFS.scoops * 0.015 < hi
 
 
+def test_the_plots_amount_whiskers_are_over_the_scoops_its_bars_show() -> None:
+    from imrl_ctrl.eval_report import _whisker
+
+    recs = [_record(SEEN, "bc", i, [_scoop(0, "success" if i else "spilled", frac=0.01 * (i + 1))]) for i in range(4)]
+    (cell,) = aggregate([SEEN], ["bc"], recs)
+    assert _whisker(cell, "sur") == cell.sur_ci and _whisker(cell, "sfr") == cell.sfr_ci
+    assert _whisker(cell, "afs_per_scoop") == cell.afs_ci is not None
+    lo, hi = cell.afs_ci or (0.0, 0.0)
+    assert lo < (cell.afs_per_scoop or 0.0) < hi
+    two = [_record(AFS, "bc", r, [_scoop(k, frac=0.01 * (r + 1)) for k in range(AFS.scoops)]) for r in range(2)]
+    (run,) = aggregate([AFS], ["bc"], two)
+    assert run.afs_ci is not None and _whisker(run, "afs_per_scoop") is None  # its interval is of the totals
+
+
 def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
     conds = conditions(_cfg())
     recs = [

@@ -1,6 +1,7 @@
 """The reports of ``imrl-eval``: the aggregates per condition x policy and per group, the Markdown
 tables (eval.md), the bar chart (eval.png), the paper's Fig. 4 layout (fig4.png,
-:mod:`imrl_ctrl.fig4_plot`) and eval.json.
+:mod:`imrl_ctrl.fig4_plot`), the success rate at every amount bar (amounts.png,
+:mod:`imrl_ctrl.amount_curves`) and eval.json.
 
 SUR, SFR and collision rate are shown in % of the scoops, each with its Wilson 95 % interval; AFS in
 % of the bowl's volume: the mean per scoop for seen and unseen conditions, the total over the run's N
@@ -20,12 +21,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeRecord, Group
+from imrl_ctrl.amount_curves import bar_comparisons, bar_rates, clean_amounts, write_amount_plot
+from imrl_ctrl.amount_curves import markdown_table as amount_table
+from imrl_ctrl.eval_store import EPISODES_FILE, GROUP_TITLES, EpisodeRecord, Group
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
 from imrl_ctrl.sim.metrics import FALLBACK_PHASE
 from imrl_ctrl.stats import PairedAmounts, PairedComparison, mean_interval, paired, wilson_interval
 
-GROUP_TITLES = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}
 NOTES = (
     "SUR: successful scoops / scoops. SFR: scoops that spilled, scooped too little or never ran / scoops. "
     "AFS: % of the bowl's volume scooped, the mean per scoop for seen and unseen conditions (one scoop "
@@ -416,16 +418,18 @@ def markdown_report(
     policies: Sequence[tuple[str, str]],
     header: str,
     comparisons: list[tuple[Group, PairedComparison]] | None = None,
+    amount_bars: str = "",
 ) -> str:
-    """eval.md: ``header``, the main table, its notes, the policies, the paired comparisons and the
-    details table."""
+    """eval.md: ``header``, the main table, its notes, the policies, the paired comparisons, the
+    rates at the amount bars (``imrl_ctrl.amount_curves``) and the details table."""
     specs = [s for s, _ in policies]
     labels = policy_labels(specs)
     legend = "\n".join(f"- `{labels[s]}`: {d} (spec `{s}`)" for s, d in policies)
     pairs = f"## Paired on shared seeds\n\n{paired_table(comparisons, specs)}\n\n" if comparisons else ""
+    bars = f"## SUR at amount bars\n\n{amount_bars}\n\n" if amount_bars else ""
     return (
         f"# imrl-eval\n\n{header}\n\n{markdown_table(cells, groups, specs)}\n\n{NOTES}\n\n"
-        f"Policies:\n\n{legend}\n\n{pairs}## Details\n\n{details_table(cells, specs)}\n"
+        f"Policies:\n\n{legend}\n\n{pairs}{bars}## Details\n\n{details_table(cells, specs)}\n"
     )
 
 
@@ -542,6 +546,11 @@ def write_outputs(
     comparisons = paired_comparisons(m.conditions, m.specs, recs)
     matrix_recs = in_matrix(m.conditions, recs)
     finished = sum(c.episodes for c in cells)
+    amounts = clean_amounts(matrix_recs)
+    bars = [b / 100.0 for b in m.cfg.amount_bars_pct]
+    group_order: list[Group] = list(dict.fromkeys(c.group for c in m.conditions))
+    bar_rates_ = bar_rates(amounts, group_order, m.specs, bars)
+    bar_cmp = bar_comparisons(amounts, group_order, m.specs, bars)
     traj = finished > 0 and any(r.tip_path_mm and r.group in ("seen", "unseen") for r in matrix_recs)
     planned = len(m.jobs)
     labels = policy_labels(m.specs)
@@ -569,6 +578,11 @@ def write_outputs(
         "cells": [c.as_dict() for c in cells],
         "groups": [g.as_dict() for g in groups],
         "paired": [{"group": g, **c.as_dict()} for g, c in comparisons],
+        "amount_bars": {
+            "bars_pct": m.cfg.amount_bars_pct,
+            "rates": [r.as_dict() for r in bar_rates_],
+            "paired": [c.as_dict() for c in bar_cmp],
+        },
         "episodes": {"planned": planned, "finished": finished, "reused": reused, "run_now": finished - reused},
         "complete": finished == planned,
         "interrupted": interrupted,
@@ -580,17 +594,21 @@ def write_outputs(
             "plot": "eval.png" if finished else None,
             "fig4": "fig4.png" if finished else None,
             "trajectories": "trajectories.png" if traj else None,
+            "amounts": "amounts.png" if finished else None,
         },
     }
     paths = [out / "eval.json", out / "eval.md"]
     paths[0].write_text(json.dumps(summary, indent=2))
-    paths[1].write_text(markdown_report(cells, groups, m.policies, header, comparisons))
+    bars_md = amount_table(bar_rates_, bar_cmp, m.specs, labels)
+    paths[1].write_text(markdown_report(cells, groups, m.policies, header, comparisons, bars_md))
     if finished:
         title = f"imrl-eval: {finished} episodes, seed {m.cfg.seed}, fill {m.cfg.fill_fraction:.2f}"
         paths.append(write_plot(cells, m.specs, out / "eval.png", title))
         from imrl_ctrl.fig4_plot import write_fig4
 
         paths.append(write_fig4(cells, m.specs, m.cfg.ablations, labels, out / "fig4.png", title))
+        drawn = write_amount_plot(amounts, group_order, m.specs, labels, bars, out / "amounts.png", title)
+        paths += [drawn] if drawn is not None else []
         if traj:
             from imrl_ctrl.trajectories import write_trajectory_plot
 

@@ -23,6 +23,7 @@ from imrl_ctrl.sim.metrics import RunMetrics, ScoopResult
 
 EPISODES_FILE = "episodes.jsonl"
 Group = Literal["seen", "unseen", "afs"]
+GROUP_TITLES: dict[str, str] = {"seen": "seen", "unseen": "unseen", "afs": "AFS"}  # as the reports name them
 RecordKey = tuple[str, str, str, int, int, str]  # group, bowl, food, episode, scoops per episode, policy spec
 
 

@@ -92,7 +92,24 @@ class EvalConfig(_Strict):
         "and the other policies as baselines",
     )
 
+    amount_bars_pct: list[float] = Field(
+        default=[0.5, 1.0, 2.0],
+        min_length=1,
+        description="success bars in % of the bowl's volume for eval.md's 'SUR at amount bars' table and "
+        "amounts.png (reported from the records; the episodes' own bar, min_amount_particles, is unchanged)",
+    )
+
     _unique_policies = field_validator("policies", "ablations")(_unique)
+
+    @field_validator("amount_bars_pct")
+    @classmethod
+    def _bars_in_range(cls, v: list[float]) -> list[float]:
+        bad = [b for b in v if not 0.0 < b <= 100.0]
+        if bad:
+            raise ValueError(f"each bar is a % of the bowl's volume in (0, 100], got {bad}")
+        if len(set(v)) < len(v):
+            raise ValueError(f"bars repeat: {v}")
+        return sorted(v)
 
     @model_validator(mode="after")
     def _check_groups(self) -> EvalConfig:

@@ -10,6 +10,7 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 import imrl_ctrl.evaluation as ev
@@ -286,6 +287,42 @@ def test_the_plots_amount_whiskers_are_over_the_scoops_its_bars_show() -> None:
     assert run.afs_ci is not None and _whisker(run, "afs_per_scoop") is None  # its interval is of the totals
 
 
+def test_success_at_amount_bars_counts_clean_scoops_carrying_enough(tmp_path: Path) -> None:
+    from imrl_ctrl.amount_curves import FAILED, bar_comparisons, bar_rates, clean_amounts, curve, write_amount_plot
+    from imrl_ctrl.amount_curves import markdown_table as amount_table
+    from imrl_ctrl.stats import wilson_interval
+
+    recs = [_record(SEEN, "a", i, [_scoop(0, o, f)]) for i, (o, f) in
+            enumerate([("success", 0.03), ("too_little", 0.004), ("spilled", 0.05), ("success", 0.012)])]  # fmt: skip
+    recs += [_record(SEEN, "b", 0, [_scoop(0, "collision_spoon", 0.04)]), _record(SEEN, "b", 1, [])]
+    recs += [_record(SEEN, "b", i, [_scoop(0, "success", 0.006)]) for i in (2, 3)]
+    amounts = clean_amounts(recs)
+    # a spill, a collision and an unrun scoop never count; a clean scoop with too little counts at low bars
+    assert sorted(amounts[("seen", "a")].values()) == [FAILED, 0.004, 0.012, 0.03]
+    assert sorted(amounts[("seen", "b")].values()) == [FAILED, FAILED, 0.006, 0.006]
+    rates = {(r.policy, r.bar): r for r in bar_rates(amounts, ["seen"], ["a", "b"], [0.005, 0.01])}
+    assert (rates[("a", 0.005)].successes, rates[("a", 0.01)].successes) == (2, 2)
+    assert (rates[("b", 0.005)].successes, rates[("b", 0.01)].successes) == (2, 0)
+    assert rates[("b", 0.01)].ci == wilson_interval(0, 4) and rates[("a", 0.005)].rate == 0.5
+    cmp = {c.bar: c for c in bar_comparisons(amounts, ["seen"], ["a", "b"], [0.005, 0.01])}
+    assert (cmp[0.005].only_a, cmp[0.005].only_b, cmp[0.005].difference) == (1, 1, 0.0)  # episode 0 against 2
+    assert (cmp[0.01].only_a, cmp[0.01].only_b, cmp[0.01].pairs) == (2, 0, 4)
+    xs = np.array([0.0, 0.004, 0.0041, 0.03, 0.031])
+    assert curve(list(amounts[("seen", "a")].values()), xs).tolist() == [0.75, 0.75, 0.5, 0.25, 0.0]
+    table = amount_table(list(rates.values()), list(cmp.values()), ["a", "b"], {"a": "a", "b": "b"})
+    assert "| seen | 1% | 50% [15, 85] | 0% [0, 49] | +50 pts (0.5) |" in table
+    path = write_amount_plot(amounts, ["seen", "unseen"], ["a", "b"], {"a": "a", "b": "b"}, [0.01], tmp_path / "a.png",
+                             "test")  # fmt: skip
+    assert path is not None and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert write_amount_plot({}, ["seen"], ["a"], {"a": "a"}, [0.01], tmp_path / "b.png", "test") is None
+
+
+def test_amount_bars_are_percentages_of_the_bowl() -> None:
+    assert _cfg(amount_bars_pct=[2.0, 0.5]).amount_bars_pct == [0.5, 2.0]
+    assert "amount_bars_pct" in _err(amount_bars_pct=[0.0]) and "(0, 100]" in _err(amount_bars_pct=[150])
+    assert "repeat" in _err(amount_bars_pct=[1.0, 1.0])
+
+
 def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
     conds = conditions(_cfg())
     recs = [
@@ -488,6 +525,9 @@ def test_resume_reruns_nothing_and_refuses_another_config(
     assert "3 episodes (4 scoops) in total" in printed and "| **AFS mean** |" in printed
     summary = json.loads(Path("out/eval.json").read_text())
     assert summary["episodes"] == {"planned": 3, "finished": 3, "reused": 0, "run_now": 3} and summary["complete"]
+    bars = summary["amount_bars"]
+    assert bars["bars_pct"] == [0.5, 1.0, 2.0] and len(bars["rates"]) == 3 * 3  # 3 groups x 3 bars, one policy
+    assert Path("out/amounts.png").is_file() and "## SUR at amount bars" in Path("out/eval.md").read_text()
     assert main(argv) == 0 and len(calls) == 3  # nothing rerun
     assert "reusing 3 finished episodes" in capsys.readouterr().out
     assert main([*argv, "--episodes", "2"]) == 0 and len(calls) == 5  # one more seen and unseen episode

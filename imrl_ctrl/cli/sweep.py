@@ -67,7 +67,20 @@ def eval_argv(e: SweepEvalConfig, runs: list[TrainRun], out: Path, args: argpars
     return argv
 
 
+def _train_times(folder: Path) -> dict[str, float] | None:
+    """The run's ``train_times.json`` (imrl-train's stage times [s]), None when it has none."""
+    try:
+        times = json.loads((folder / "train_times.json").read_text())
+        return {str(k): round(float(v), 1) for k, v in times.items()}
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+
+
 def _write_summary(out: Path, runs: list[TrainRun], trained: dict[str, TrainResult]) -> Path:
+    """``OUT/sweep.json``: a row per run of this invocation, then the rows an earlier one wrote for
+    runs not among them whose folders still exist (so ``--variants`` adds to the list, never
+    shortens it). ``train_s``: the stage times the run folder records (however long ago it trained);
+    ``trained_now_s``: this invocation's wall time for it (null: kept, or not trained now)."""
     rows = [
         {
             "variant": r.variant,
@@ -75,11 +88,21 @@ def _write_summary(out: Path, runs: list[TrainRun], trained: dict[str, TrainResu
             "folder": str(r.folder),
             "policy": str(r.policy),
             "finished": r.finished,
+            "train_s": _train_times(r.folder),
             "trained_now_s": round(trained[r.name].seconds, 1) if r.name in trained else None,
         }
         for r in runs
     ]
     path = out / "sweep.json"
+    mine = {(r.variant, r.seed) for r in runs}
+    try:
+        earlier = json.loads(path.read_text())["runs"]
+        for r in earlier:
+            other = isinstance(r, dict) and (r.get("variant"), r.get("seed")) not in mine
+            if other and Path(str(r["folder"])).is_dir():
+                rows.append(r)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # none yet (or unreadable: rewritten from this invocation's runs)
     path.write_text(json.dumps({"runs": rows, "eval": str(out / "eval")}, indent=2) + "\n")
     return path
 

@@ -46,6 +46,7 @@ def test_a_sweep_trains_every_run_once_then_evaluates_them(
         ("full", 0, True), ("no_temporal", 0, True), ("vis", 0, True)]
     for r in runs[:2]:
         assert Path(r["policy"], "model.safetensors").is_file() and Path(r["folder"], "train.log").is_file()
+        assert r["train_s"]["total_s"] > 0 and r["trained_now_s"] >= r["train_s"]["total_s"]
     vis = json.loads(Path(runs[2]["policy"], "checkpoint.json").read_text())["config"]  # a primitive: no tensors
     assert vis["kind"] == "vis-primitive" and runs[2]["policy"].endswith("vis/seed-0/policy")
     recs = [json.loads(line) for line in (out / "eval" / EPISODES_FILE).read_text().splitlines()]
@@ -61,6 +62,10 @@ def test_a_sweep_trains_every_run_once_then_evaluates_them(
     io = capsys.readouterr().out
     assert "3 finished (kept), 0 to train" in io and "reusing 4 finished episodes" in io
     assert [Path(r["policy"], "checkpoint.json").stat().st_mtime_ns for r in runs] == stamp
+    assert sweep_main([str(TINY), "--train-only", "--variants", "vis"]) == 0  # adds to sweep.json, never shortens it
+    again = json.loads((out / "sweep.json").read_text())["runs"]
+    assert [(r["variant"], r["trained_now_s"]) for r in again] == [("vis", None), ("full", None), ("no_temporal", None)]
+    assert [r["train_s"] for r in again[1:]] == [r["train_s"] for r in runs[:2]]
 
 
 def test_a_bad_run_config_is_reported_once_with_exit_code_2(

@@ -75,16 +75,20 @@ def markdown(profile: dict[str, Any]) -> str:
     sp = profile.get("slowest_plans") or {}
     if sp:
         lines += ["", "| plans (plans.csv) | n | plan ms | validate ms | level IK ms | timing ms | certify ms | "
-                  "configurations checked |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+                  "configurations checked | on the path | on the stops | tick by tick |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for key, label in (("all", "all"), ("slowest", f"the slowest (>= p{100 * sp['quantile']:g}, "
                                                       f"{f(sp['cut_ms'])} ms)")):
             m = sp[key]
+            parts = " | ".join(f(m[k]) if k in m else "-" for k in ("path_checks", "stop_checks", "fine_checks"))
             lines.append(f"| {label} | {m['plans']} | {f(m['plan_ms'])} | {f(m['validate_ms'])} | "
-                         f"{f(m['level_ik_ms'])} | {f(m['timing_ms'])} | {f(m['certify_ms'])} | {f(m['samples'])} |")
+                         f"{f(m['level_ik_ms'])} | {f(m['timing_ms'])} | {f(m['certify_ms'])} | {f(m['samples'])} | "
+                         f"{parts} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
-PLAN_COLUMNS = ("t_s", "plan_ms", "validate_ms", "level_ik_ms", "timing_ms", "certify_ms", "samples", "outcome")
+PLAN_COLUMNS = ("t_s", "plan_ms", "validate_ms", "level_ik_ms", "timing_ms", "certify_ms", "samples", "path_checks",
+                "stop_checks", "fine_checks", "outcome")  # fmt: skip
 
 
 def write_plans_csv(path: Path, log: Sequence[PlanRecord]) -> Path:
@@ -96,7 +100,8 @@ def write_plans_csv(path: Path, log: Sequence[PlanRecord]) -> Path:
         w.writerow(PLAN_COLUMNS)
         for r in log:
             w.writerow([f"{r.t:.4f}", f"{1e3 * r.wall_s:.3f}", f"{1e3 * r.validate_s:.3f}", f"{1e3 * r.level_ik_s:.3f}",
-                        f"{1e3 * r.timing_s:.3f}", f"{1e3 * r.certify_s:.3f}", r.samples, r.outcome])  # fmt: skip
+                        f"{1e3 * r.timing_s:.3f}", f"{1e3 * r.certify_s:.3f}", r.samples, r.path_checks,
+                        r.stop_checks, r.fine_checks, r.outcome])  # fmt: skip
     return path
 
 
@@ -107,13 +112,14 @@ def slowest_plans(log: Sequence[PlanRecord], quantile: float = 0.99) -> dict[str
         return {}
     ms = {k: np.array([getattr(r, f"{k}_s") for r in log]) * 1e3
           for k in ("wall", "validate", "level_ik", "timing", "certify")}  # fmt: skip
-    n = np.array([r.samples for r in log], dtype=float)
+    counts = {k: np.array([getattr(r, k) for r in log], dtype=float)
+              for k in ("samples", "path_checks", "stop_checks", "fine_checks")}  # fmt: skip
     cut = float(np.quantile(ms["wall"], quantile))
     slow = ms["wall"] >= cut
 
     def means(mask: NDArray[np.bool_]) -> dict[str, float]:
         return {**{("plan_ms" if k == "wall" else f"{k}_ms"): float(v[mask].mean()) for k, v in ms.items()},
-                "samples": float(n[mask].mean()), "plans": int(mask.sum())}  # fmt: skip
+                **{k: float(v[mask].mean()) for k, v in counts.items()}, "plans": int(mask.sum())}  # fmt: skip
 
     return {"quantile": quantile, "cut_ms": cut, "slowest": means(slow), "all": means(np.ones_like(slow))}
 

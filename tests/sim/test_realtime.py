@@ -187,6 +187,9 @@ def test_imrl_profile_writes_its_distributions_and_plots(tmp_path: Path) -> None
     assert all(float(r["certify_ms"]) + float(r["timing_ms"]) <= float(r["plan_ms"]) + 1e-3 for r in rows)
     assert any(int(r["samples"]) > 0 for r in rows) and {r["outcome"] for r in rows} <= {
         "accepted", "modified", "rejected", ""}  # fmt: skip
+    parts = ("path_checks", "stop_checks", "fine_checks")  # where certification's checks went: they add up
+    assert all(int(r["samples"]) == sum(int(r[k]) for k in parts) for r in rows)
+    assert any(int(r["stop_checks"]) > 0 for r in rows)  # (the path's boxes mostly lie in boxes the stops certified)
     sp = prof["slowest_plans"]
     assert sp["all"]["plans"] == len(rows) and sp["slowest"]["plan_ms"] >= sp["all"]["plan_ms"]
     assert "| the slowest (>= p99" in (out / "profile.md").read_text()

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from imrl_ctrl.eval_store import GROUP_TITLES, EpisodeRecord, Group
+from imrl_ctrl.eval_store import GROUP_TITLES, EpisodeRecord, Group, planned_scoops
 from imrl_ctrl.stats import paired, wilson_interval
 
 #: the curve's value where a scoop does not count at any bar (failed or never ran)
@@ -31,14 +31,12 @@ FAILED = -1.0
 
 
 def clean_amounts(records: Iterable[EpisodeRecord]) -> dict[tuple[Group, str], dict[tuple[Any, ...], float]]:
-    """Per (group, policy), each planned scoop (keyed as the paired comparison keys it: condition,
-    episode, seed, scoop index) -> the fraction of the bowl it carried if it was clean, else FAILED."""
+    """Per (group, policy), each planned scoop (keyed by ``planned_scoops``, as the paired comparison
+    keys it) -> the fraction of the bowl it carried if it was clean, else FAILED."""
     out: dict[tuple[Group, str], dict[tuple[Any, ...], float]] = {}
     for r in records:
         mine = out.setdefault((r.group, r.policy), {})
-        for j in range(r.planned_scoops):
-            key = (r.bowl, r.food, r.planned_scoops, r.episode, r.seed, j)
-            s = r.scoops[j] if j < len(r.scoops) else None
+        for key, s in planned_scoops(r):
             clean = s is not None and s.completed and not s.spill and not s.collision
             mine[key] = s.scooped_fraction if clean and s is not None else FAILED
     return out

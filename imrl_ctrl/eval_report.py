@@ -23,7 +23,7 @@ from typing import Any
 
 from imrl_ctrl.amount_curves import bar_comparisons, bar_rates, clean_amounts, write_amount_plot
 from imrl_ctrl.amount_curves import markdown_table as amount_table
-from imrl_ctrl.eval_store import EPISODES_FILE, GROUP_TITLES, EpisodeRecord, Group
+from imrl_ctrl.eval_store import EPISODES_FILE, GROUP_TITLES, EpisodeRecord, Group, planned_scoops
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
 from imrl_ctrl.sim.metrics import FALLBACK_PHASE
 from imrl_ctrl.stats import PairedAmounts, PairedComparison, mean_interval, paired, wilson_interval
@@ -223,14 +223,11 @@ def paired_comparisons(
     outcomes: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
     amounts: dict[tuple[str, str], dict[tuple[Any, ...], float]] = {}
     for r in in_matrix(conds, records):
-        key = (r.group, r.bowl, r.food, r.planned_scoops)
         mine = outcomes.setdefault((r.group, r.policy), {})
         carried = amounts.setdefault((r.group, r.policy), {})
-        for j in range(r.planned_scoops):
-            scoop = (*key, r.episode, r.seed, j)
-            ran = j < len(r.scoops)
-            mine[scoop] = ran and r.scoops[j].success
-            carried[scoop] = r.scoops[j].scooped_fraction if ran else 0.0
+        for key, s in planned_scoops(r):
+            mine[key] = s is not None and s.success
+            carried[key] = s.scooped_fraction if s is not None else 0.0
     out = []
     for group in dict.fromkeys(c.group for c in conds):
         ref = outcomes.get((group, policies[0]), {}) if policies else {}

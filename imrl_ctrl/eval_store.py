@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -148,6 +149,14 @@ def reusable(
             )
         reused.setdefault(r.key, r)
     return reused, outside
+
+
+def planned_scoops(r: EpisodeRecord) -> Iterator[tuple[tuple[Any, ...], ScoopResult | None]]:
+    """Each scoop the episode planned, with the key that pairs it across policies (bowl, food, scoops
+    per episode, episode, seed, scoop index: the same scene for every policy of a group) and its
+    result (None: the episode never ran it)."""
+    for j in range(r.planned_scoops):
+        yield (r.bowl, r.food, r.planned_scoops, r.episode, r.seed, j), (r.scoops[j] if j < len(r.scoops) else None)
 
 
 class EpisodeLog:

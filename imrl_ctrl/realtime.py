@@ -81,10 +81,14 @@ class PlanRecord(NamedTuple):
     level_ik_s: float
     timing_s: float
     certify_s: float
-    samples: int  # configurations checked: path_checks + stop_checks + fine_checks
-    path_checks: int = 0  # boxes over the setpoints between checkpoints
-    stop_checks: int = 0  # the stops from the checkpoints
-    fine_checks: int = 0  # tick by tick, where a checkpoint's part failed
+    path_checks: int  # configurations certification checked: boxes over the setpoints between checkpoints
+    stop_checks: int  # the stops from the checkpoints
+    fine_checks: int  # tick by tick, where a checkpoint's part failed
+
+    @property
+    def samples(self) -> int:
+        """Configurations certification checked, all parts."""
+        return self.path_checks + self.stop_checks + self.fine_checks
 
 
 class RealtimeExecutor(Lifecycle):
@@ -415,7 +419,7 @@ class RealtimeExecutor(Lifecycle):
             self.level_ik_s.append(tm.level_ik)
         outcome = plan.verdict.outcome.value if plan.verdict.outcome is not None else ""
         self.plan_log.append(PlanRecord(t_plan, t3 - t2, outcome, tm.validate, tm.level_ik, tm.timing, tm.certify,
-                                        tm.samples, tm.path_checks, tm.stop_checks, tm.fine_checks))  # fmt: skip
+                                        tm.path_checks, tm.stop_checks, tm.fine_checks))  # fmt: skip
         tm.clear()
         self._record_plan(t_plan, plan)
         seg = plan.segment

@@ -101,14 +101,18 @@ class StageTimes:
     level_ik: float = 0.0
     timing: float = 0.0
     certify: float = 0.0
-    samples: int = 0  # configurations certification checked: the sum of the three below
-    path_checks: int = 0  # boxes over the setpoints between checkpoints
+    path_checks: int = 0  # configurations certification checked: boxes over the setpoints between checkpoints
     stop_checks: int = 0  # the stops from the checkpoints
     fine_checks: int = 0  # tick by tick, where a checkpoint's part failed
 
+    @property
+    def samples(self) -> int:
+        """Configurations certification checked on the last plan, all parts."""
+        return self.path_checks + self.stop_checks + self.fine_checks
+
     def clear(self) -> None:
         self.validate = self.level_ik = self.timing = self.certify = 0.0
-        self.samples = self.path_checks = self.stop_checks = self.fine_checks = 0
+        self.path_checks = self.stop_checks = self.fine_checks = 0
 
 
 @dataclass
@@ -535,7 +539,7 @@ class SafetyPipeline(_Base):
         (the fast way: boxes over the path and the stops from checkpoints; where a checkpoint's part
         fails, tick by tick, at most ``fine_ticks`` ticks per plan), and why the next one failed."""
         cert, tm = self.certifier, self.times
-        tm.samples = tm.path_checks = tm.stop_checks = tm.fine_checks = 0
+        tm.path_checks = tm.stop_checks = tm.fine_checks = 0
         n = len(rows)
         if n == 0:
             return 0, ""
@@ -543,30 +547,27 @@ class SafetyPipeline(_Base):
         loaded_rows = np.logical_or.accumulate(np.array(dips)) | loaded
         done = -1  # rows up to and including this one are certified, with the stop from it
         fine_left = self.fine_ticks
-        try:
-            for c in [*range(self.checkpoint_ticks - 1, n - 1, self.checkpoint_ticks), n - 1]:
-                ld = bool(loaded_rows[c])
-                path = cert.path(q[done + 1 : c + 2], ld, self._path_slack)
-                tm.path_checks += path.checks
-                if path.ok:
-                    stop = cert.state(rows[c], ld)
-                    tm.stop_checks += stop.checks
-                    if stop.ok:
-                        done = c
-                        continue
-                prev = start if done < 0 else rows[done]
-                for i in range(done + 1, c + 1):
-                    if fine_left == 0:
-                        return done + 1, "the motion near a boundary needs more than one plan to certify"
-                    fine_left -= 1
-                    c1 = cert.step(rows[i], prev, bool(loaded_rows[i]))
-                    tm.fine_checks += c1.checks
-                    if not c1.ok:
-                        return done + 1, c1.reason
-                    done, prev = i, rows[i]
-            return n, ""
-        finally:
-            tm.samples = tm.path_checks + tm.stop_checks + tm.fine_checks
+        for c in [*range(self.checkpoint_ticks - 1, n - 1, self.checkpoint_ticks), n - 1]:
+            ld = bool(loaded_rows[c])
+            path = cert.path(q[done + 1 : c + 2], ld, self._path_slack)
+            tm.path_checks += path.checks
+            if path.ok:
+                stop = cert.state(rows[c], ld)
+                tm.stop_checks += stop.checks
+                if stop.ok:
+                    done = c
+                    continue
+            prev = start if done < 0 else rows[done]
+            for i in range(done + 1, c + 1):
+                if fine_left == 0:
+                    return done + 1, "the motion near a boundary needs more than one plan to certify"
+                fine_left -= 1
+                c1 = cert.step(rows[i], prev, bool(loaded_rows[i]))
+                tm.fine_checks += c1.checks
+                if not c1.ok:
+                    return done + 1, c1.reason
+                done, prev = i, rows[i]
+        return n, ""
 
     def _with_stop(self, rows: list[State], dips: list[bool], t_s: float, t_obs: float) -> Segment | None:
         """The segment: ``rows``, then the certified stop from the last one sampled every tick, then rest."""

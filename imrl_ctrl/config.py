@@ -555,6 +555,13 @@ def resolve_path(kind: str, name_or_path: str) -> Path:
     return shipped
 
 
+def spec_label(name_or_path: str) -> str:
+    """How reports name a bowl or food spec: a shipped name as written, a YAML path by its file's
+    stem (``configs/probe/bowls/black_circular.yaml`` -> ``black_circular``)."""
+    p = Path(name_or_path)
+    return p.stem if p.suffix in (".yaml", ".yml") else name_or_path
+
+
 def load(model: type[M], kind: str, name_or_path: str) -> M:
     path = resolve_path(kind, name_or_path)
     return parse_model(model, load_yaml(path), str(path))

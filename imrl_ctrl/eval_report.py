@@ -23,6 +23,7 @@ from typing import Any
 
 from imrl_ctrl.amount_curves import bar_comparisons, bar_rates, clean_amounts, write_amount_plot
 from imrl_ctrl.amount_curves import markdown_table as amount_table
+from imrl_ctrl.config import spec_label
 from imrl_ctrl.eval_store import EPISODES_FILE, GROUP_TITLES, EpisodeRecord, Group, planned_scoops
 from imrl_ctrl.evaluation import SEED_FORMULA, Condition, Matrix
 from imrl_ctrl.sim.metrics import FALLBACK_PHASE
@@ -347,7 +348,7 @@ def markdown_table(cells: list[CellStats], groups: list[GroupStats], policies: S
         for bowl, food in conds:
             row = [c for c in cells if (c.group, c.bowl, c.food) == (group, bowl, food)]
             by_policy = {c.policy: c for c in row}
-            out = [GROUP_TITLES[group], bowl, food, _episodes(row)]
+            out = [GROUP_TITLES[group], spec_label(bowl), spec_label(food), _episodes(row)]
             for p in policies:
                 c = by_policy[p]
                 out += [_rate_ci(c.sur, c.sur_ci), _rate_ci(c.sfr, c.sfr_ci), _pct(c.afs, 2)]
@@ -389,8 +390,8 @@ def details_table(cells: list[CellStats], policies: Sequence[str]) -> str:
             _row(
                 [
                     GROUP_TITLES[c.group],
-                    c.bowl,
-                    c.food,
+                    spec_label(c.bowl),
+                    spec_label(c.food),
                     labels[c.policy],
                     str(c.episodes),
                     f"{c.scoops}/{c.planned_scoops}",

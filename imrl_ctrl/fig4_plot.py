@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from imrl_ctrl.config import spec_label
 from imrl_ctrl.eval_report import CellStats
 from imrl_ctrl.stats import wilson_interval
 
@@ -160,7 +161,7 @@ def write_fig4(
             def per_food(p: str, count: str = count) -> list[Pooled]:
                 return [pool(select("seen", p, food=f), count) for f in seen_foods]
 
-            _bars(ax, seen_foods, series(compared, per_food), f"{name} [% of scoops]")
+            _bars(ax, [spec_label(f) for f in seen_foods], series(compared, per_food), f"{name} [% of scoops]")
             ax.set_title(f"({'a' if name == 'SUR' else 'b'}) seen bowl: {name} per food", fontsize=10)
 
     def afs_values(p: str) -> list[Pooled]:
@@ -173,9 +174,9 @@ def write_fig4(
         total = sum(c.afs_total or 0.0 for c in runs) / len(runs) if runs else None
         return out + ([Pooled(total, runs[0].afs_ci if len(runs) == 1 else None, 0)] if afs_cells else [])
 
-    afs_ticks = [f"{f} (per scoop)" for f in seen_foods]
+    afs_ticks = [f"{spec_label(f)} (per scoop)" for f in seen_foods]
     if afs_cells:
-        afs_ticks.append(f"{afs_cells[0].food}: {afs_cells[0].scoops_per_episode} scoops (total)")
+        afs_ticks.append(f"{spec_label(afs_cells[0].food)}: {afs_cells[0].scoops_per_episode} scoops (total)")
     if "c" in present:
         ax_afs = axes["c"]
         _bars(ax_afs, afs_ticks, series(compared, afs_values), "AFS [% of the bowl's volume]", rates=False)
@@ -183,7 +184,7 @@ def write_fig4(
 
     if "d" in present:
         ax_gen = axes["d"]
-        gen_ticks = [*unseen_bowls, *unseen_foods, "all unseen"]
+        gen_ticks = [*map(spec_label, unseen_bowls), *map(spec_label, unseen_foods), "all unseen"]
 
         def gen_values(p: str) -> list[Pooled]:
             per_bowl = [pool(select("unseen", p, bowl=b)) for b in unseen_bowls]

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from imrl_ctrl.config import spec_label
+
 if TYPE_CHECKING:
     from imrl_ctrl.eval_store import EpisodeRecord
     from imrl_ctrl.sim.bowls import BowlGeometry
@@ -94,7 +96,8 @@ def write_trajectory_plot(
                 geo = bowls[r.bowl]
                 rim_mm = math.inf if geo is None else 1e3 * geo.rim_height_m
                 low = np.where(p[:, 2] < rim_mm, p[:, 1], math.nan)  # inside the bowl: solid
-                ax.plot(p[:, 0], low, color=colour[key], lw=1.1, alpha=0.8, label=f"{r.food} / {r.bowl}")
+                label = f"{spec_label(r.food)} / {spec_label(r.bowl)}"
+                ax.plot(p[:, 0], low, color=colour[key], lw=1.1, alpha=0.8, label=label)
             for bowl in dict.fromkeys(k[1] for k in drawn):
                 geo = bowls[bowl]
                 if geo is not None:

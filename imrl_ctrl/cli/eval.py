@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from imrl_ctrl.config import ConfigError, load_yaml, parse_model, resolve_path
+from imrl_ctrl.config import ConfigError, load_yaml, parse_model, resolve_path, spec_label
 from imrl_ctrl.engine import Engine, EngineError, add_engine_args
 from imrl_ctrl.eval_store import EPISODES_FILE, EpisodeLog, EpisodeRecord, RecordKey, read_records, reusable
 from imrl_ctrl.evaluation import GROUPS, EvalConfig, Matrix, prepare, run_jobs, run_order
@@ -153,7 +153,7 @@ def _last(rec: EpisodeRecord) -> str:
     else:
         wins = sum(s.success for s in rec.scoops)
         outcome = f"{wins}/{rec.planned_scoops} ok, AFS {100 * sum(s.scooped_fraction for s in rec.scoops):.1f}%"
-    return f"last: {rec.group} {rec.food}/{rec.bowl} #{rec.episode} {rec.policy}: {outcome}"
+    return f"last: {rec.group} {spec_label(rec.food)}/{spec_label(rec.bowl)} #{rec.episode} {rec.policy}: {outcome}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -295,3 +295,11 @@ def test_run_config_is_frozen() -> None:
     r = load_run("default")
     with pytest.raises(ValueError):
         r.scoops = 5
+
+
+def test_reports_name_a_yaml_path_by_its_file_and_a_shipped_name_as_written() -> None:
+    from imrl_ctrl.config import spec_label
+
+    assert spec_label("white_circular") == "white_circular"
+    assert spec_label("configs/probe/bowls/black_circular.yaml") == "black_circular"
+    assert spec_label("my_foods/honey.yml") == "honey"

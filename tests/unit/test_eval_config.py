@@ -231,6 +231,16 @@ def test_markdown_tables() -> None:
     assert "fallback scoops (won)" in report and report.count("| 2 (2) |") == 1 and report.count("| 1 (0) |") == 1
 
 
+def test_a_condition_given_as_a_yaml_path_is_named_by_its_file_in_the_tables() -> None:
+    probe = Condition("unseen", "configs/probe/bowls/black_circular.yaml", "configs/probe/foods/lentils.yaml", 1, 1)
+    recs = [_record(probe, "expert", 0, [_scoop(0)])]
+    cells = aggregate([probe], ["expert"], recs)
+    row = markdown_table(cells, group_stats(cells), ["expert"]).splitlines()[2].split(" | ")
+    assert row[1:3] == ["black_circular", "lentils"]
+    details = markdown_report(cells, group_stats(cells), [("expert", "the expert")], "hdr")
+    assert "| black_circular | lentils | expert |" in details and "configs/probe" not in details
+
+
 def test_paired_comparisons_pair_scoops_by_seed_and_count_unrun_ones_as_failures() -> None:
     recs = _synthetic()
     cmps = paired_comparisons([SEEN, AFS], ["expert", "bc"], recs)
@@ -559,7 +569,7 @@ def test_ctrl_c_keeps_what_finished_and_exits_130(monkeypatch: pytest.MonkeyPatc
 def test_no_stage_of_training_or_selection_sees_the_evals_unseen_conditions() -> None:
     """The zero-shot numbers are zero-shot only if the food images, the demos and the validation
     conditions (what design choices are selected on) hold none of the eval's unseen bowls and foods."""
-    from imrl_ctrl.config import load_food_images, load_record
+    from imrl_ctrl.config import available, load_bowl, load_food, load_food_images, load_record
 
     unseen = parse_model(EvalConfig, load_yaml(CONFIG_ROOT / "eval" / "default.yaml"), "default").unseen
     assert unseen is not None
@@ -573,3 +583,12 @@ def test_no_stage_of_training_or_selection_sees_the_evals_unseen_conditions() ->
         assert group is not None
         used |= {*group.bowls, *group.foods}
     assert not used & held_out, f"trained or selected on {sorted(used & held_out)}"
+    # the probe (configs/eval/probe.yaml) is zero-shot too: its files are none of those, nor shipped names
+    probe = parse_model(EvalConfig, load_yaml(CONFIG_ROOT / "eval" / "probe.yaml"), "probe").unseen
+    assert probe is not None and len(probe.bowls) >= 5 and len(probe.foods) >= 5
+    names = {Path(s).stem for s in (*probe.bowls, *probe.foods)}
+    assert not names & (used | held_out | set(available("bowls")) | set(available("foods")))
+    for spec in probe.bowls:
+        assert load_bowl(str(CONFIG_ROOT.parent / spec)).name == Path(spec).stem  # tables name a path by its file
+    for spec in probe.foods:
+        assert load_food(str(CONFIG_ROOT.parent / spec)).name == Path(spec).stem

@@ -1,0 +1,8 @@
+# Probe (2026-12-25): written after the bundled policy was frozen, to estimate how it fares on bowls
+# and foods nobody here trained, tuned or selected on. Never use it to train, tune or select either.
+name: black_circular
+shape: circular
+inner_diameter_m: 0.13
+depth_m: 0.06
+wall_thickness_m: 0.006
+color_rgba: [0.08, 0.08, 0.09, 1.0]

@@ -241,12 +241,22 @@ def paired_comparisons(
     return out
 
 
+def _folder_name(spec: str) -> str:
+    """A checkpoint path's name: its last folder but the trailing ``bc``, ``policy`` and ``seed-S``
+    ones (``runs/fig4/vis/seed-0/policy`` -> ``vis``)."""
+    parts = list(Path(spec).parts)
+    while len(parts) > 1 and (parts[-1] in ("bc", "policy") or parts[-1].startswith("seed-")):
+        parts.pop()
+    return parts[-1] if parts else spec
+
+
 def policy_labels(specs: Sequence[str]) -> dict[str, str]:
-    """Short column names: a checkpoint path by its folder name; where two would clash (a sweep's
+    """Short column names: a checkpoint path by its folder name (without trailing ``bc``, ``policy``
+    and ``seed-S`` folders); where two would clash (a sweep's
     ``OUT/VARIANT/seed-S/bc/policy``), by the folders that tell the paths apart: without the leading
     ones every path shares (the variant's name kept before its seeds), the trailing ``bc``/``policy``
     folders and a last folder every path shares (one seed); the whole spec where even that clashes."""
-    short = {s: Path(s).name or s for s in specs}
+    short = {s: _folder_name(s) for s in specs}
     if len(set(short.values())) == len(short):
         return short
     paths = {s: Path(s).parts for s in specs if len(Path(s).parts) > 1}

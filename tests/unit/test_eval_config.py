@@ -351,7 +351,8 @@ def test_the_plot_of_thirteen_conditions(tmp_path: Path) -> None:
 def test_policy_labels_tell_a_sweeps_runs_apart_by_their_variant() -> None:
     from imrl_ctrl.eval_report import policy_labels
 
-    assert policy_labels(["bundled", "runs/a/bc/policy"]) == {"bundled": "bundled", "runs/a/bc/policy": "policy"}
+    assert policy_labels(["bundled", "runs/a/bc/policy"]) == {"bundled": "bundled", "runs/a/bc/policy": "a"}
+    assert list(policy_labels(["expert", "runs/fig4/vis/seed-0/policy"]).values()) == ["expert", "vis"]
     f = "runs/fig4"
     runs = [f"{f}/imrl/seed-0/bc/policy", f"{f}/vis/seed-0/policy", "expert"]
     assert list(policy_labels(runs).values()) == ["imrl", "vis", "expert"]

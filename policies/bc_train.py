@@ -52,7 +52,7 @@ from policies.demos import DemoFile, DemoFormatError
 from policies.primitive import median_scoop
 from policies.representation import RepresentationModel
 from policies.runtime import POLICY_KIND, WALL_CLEARANCE_M, encode, room_scale, scoop_xy
-from policies.scene_anchor import depth_group, food_depth_m, scoop_anchor
+from policies.scene_anchor import depth_group, food_depth_m, level_input, scoop_anchor
 from policies.segmentation import ClassicalSegmenter, Segmenter
 from policies.train import write_csv
 
@@ -150,10 +150,12 @@ def load_bc_data(
     augment: Augment | None = None,
     copies: int = 0,
     anchor_z: str = "surface",
+    rim_over_floor: float | None = None,
 ) -> BCData:
     """Read and encode the demos ``names`` of the file at ``path``. ``heading``: each anchor carries
     its scoop heading as its yaw (``bc.model.anchor_heading``), else a yaw of 0. ``anchor_z``: the
-    anchor's reference height and level input (``bc.model.anchor_z``). ``copies`` > 0:
+    anchor's reference height and level input (``bc.model.anchor_z``; ``rim_over_floor``:
+    ``bc.model.level_rim_over_floor_m``, see ``level_input``). ``copies`` > 0:
     the trunk also encodes that many draws of ``augment`` of every frame (``BCData.wrist_views``)."""
     from tqdm import tqdm
 
@@ -183,7 +185,7 @@ def load_bc_data(
             T_cam = np.asarray(d.attrs["env_camera_pose"], dtype=np.float64).reshape(4, 4)
             anchor = scoop_anchor(d.obs["env_rgb"][0], d.obs["env_depth"][0].astype(np.float32), K, T_cam, segmenter)
             yaw = anchor.heading_rad if anchor is not None and heading else 0.0
-            ref, level = anchor.reference(anchor_z) if anchor is not None else (None, np.nan)
+            ref, level = level_input(anchor, anchor_z, rim_over_floor) if anchor is not None else (None, np.nan)
             a5 = [*ref, 0.0, yaw] if ref is not None else [np.nan] * TIP_DIM
             radius.append(anchor.radius_m if anchor is not None and anchor.radius_m > 0 else np.nan)
             ahead = anchor.room_ahead_m(WALL_CLEARANCE_M) if anchor is not None else None
@@ -527,13 +529,13 @@ def train_bc(
     heading = cfg.model.anchor_heading
     copies = cfg.data.augment_copies
     torch.manual_seed(o.seed + 1)  # the augmented copies' draws (Augment uses the global RNG)
-    anchor_z = cfg.model.anchor_z
+    anchor_z, rim_over_floor = cfg.model.anchor_z, cfg.model.level_rim_over_floor_m
     train = load_bc_data(cfg.data.demos, train_names, rep.encoder, size, k, seg, progress, heading,
-                         Augment(cfg.data.augment, size) if copies else None, copies, anchor_z)
+                         Augment(cfg.data.augment, size) if copies else None, copies, anchor_z, rim_over_floor)
     valid = None
     if valid_names:
         valid = load_bc_data(cfg.data.demos, valid_names, rep.encoder, size, k, seg, progress, heading,
-                             anchor_z=anchor_z)
+                             anchor_z=anchor_z, rim_over_floor=rim_over_floor)
     defaults = SceneDefaults.of(train)
     for part in (train, valid):
         if part is not None:

@@ -217,6 +217,17 @@ class BCModelConfig(_Strict):
         "10-15 mm deep, and a constant 10 mm bound holds the drag 0-5 mm under their surface; the demos dive to "
         "about floor + 8 mm. null: the constant bound",
     )
+    level_rim_over_floor_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        lt=0.3,
+        description="with anchor_z: surface, the level input is this minus the food's measured height over the "
+        "estimated floor, instead of the rim's measured height over the food: the rim gap a bowl whose rim stands "
+        "this high over its floor would show (the demos' white bowl: 0.062). The demos come from one bowl, so "
+        "there the rim gap only ever said how deep the food is, and in a deeper or shallower bowl the measured gap "
+        "says it wrong. Applied in training and at run time; where no food is found, the stored default level. "
+        "null: the measured rim gap",
+    )
     thin_food_floor_m: float = Field(
         default=0.007,
         ge=0.0,
@@ -275,6 +286,9 @@ class BCModelConfig(_Strict):
             if on and not self.reference_scoop:
                 raise ValueError(f"{key} needs reference_scoop: true (it bounds or times the offset from the "
                                  "reference scoop)")
+        if self.level_rim_over_floor_m is not None and self.anchor_z != "surface":
+            raise ValueError("level_rim_over_floor_m needs anchor_z: surface (with floor the level input is already "
+                             "the food's height over the floor)")
         if self.fallback_stall_steps is not None and not self.fallback_scoop:
             raise ValueError("fallback_stall_steps needs fallback_scoop: true (it says when to follow the fallback "
                              "scoop)")
@@ -284,6 +298,8 @@ class BCModelConfig(_Strict):
                                     self.back_corner_clearance_m is not None),
                                    ("thin_food_submersion_m", str(self.thin_food_submersion_m),
                                     self.thin_food_submersion_m is not None),
+                                   ("level_rim_over_floor_m", str(self.level_rim_over_floor_m),
+                                    self.level_rim_over_floor_m is not None),
                                    ("room_scale", "true", self.room_scale),
                                    ("lowest_input", "true", self.lowest_input),
                                    ("reference_scoop", "true", self.reference_scoop),

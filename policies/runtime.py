@@ -50,6 +50,7 @@ from policies.scene_anchor import (
     HEADING_OFFSETS_DEG,
     ScoopAnchor,
     depth_group,
+    level_input,
     measured_food_depth_m,
     scoop_anchor,
 )
@@ -419,7 +420,8 @@ class BCRuntime:
             if tip_a.shape != (TIP_DIM,) or not np.isfinite(tip_a).all():
                 raise ValueError(f"an anchored policy needs the tip pose (x, y, z, pitch, yaw) at q, got {tip!r}")
             anchor = self._scoop_anchor(env_rgb, env_depth, env_camera)
-            point, level = anchor.reference(self.anchor_z)
+            point, level = level_input(anchor, self.anchor_z, self.bc_cfg.model.level_rim_over_floor_m,
+                                       self.scoop_point_found)
             ref = np.array([*point, 0.0, anchor.heading_rad if self.heading else 0.0])
             scale = self._scale(anchor)
             self._low = min(self._low, float(tip_a[2]))

@@ -131,6 +131,18 @@ def food_depth_m(anchor: ScoopAnchor) -> float:
     return float(anchor.point_m[2] - anchor.floor_z_m)
 
 
+def level_input(anchor: ScoopAnchor, anchor_z: str, rim_over_floor_m: float | None = None,
+                found: bool | None = True) -> tuple[NDArray[np.float64], float]:
+    """``anchor.reference(anchor_z)``, its level replaced, with ``rim_over_floor_m`` (surface heights
+    only; ``bc.model.level_rim_over_floor_m``), by the rim gap a bowl whose rim stands that high over
+    its floor would show at the food depth measured here: ``rim_over_floor_m - food_depth_m``, at
+    least 0. Where food was not ``found`` the anchor is a default one and keeps its stored level."""
+    point, level = anchor.reference(anchor_z)
+    if rim_over_floor_m is not None and anchor_z == "surface" and found:
+        level = max(float(rim_over_floor_m) - food_depth_m(anchor), 0.0)
+    return point, level
+
+
 def measured_food_depth_m(anchor: ScoopAnchor, found: bool | None) -> float:
     """``food_depth_m`` where the segmenter found the food (``found``: the anchor's point is on it),
     NaN where it did not: the anchor is then the default one, and its depth is not a measurement."""

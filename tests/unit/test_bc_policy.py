@@ -402,6 +402,52 @@ def test_a_floor_anchored_policy_dives_relative_to_the_floor_and_sees_the_food_h
     np.testing.assert_allclose(reached["surface"], [0.045, 0.065], atol=1e-5)  # each surface + 25 mm
 
 
+def test_the_level_from_the_food_depth_is_the_demos_bowls_rim_gap_whatever_the_bowl(tmp_path: Path) -> None:
+    """level_rim_over_floor_m: the level input is that height minus the food's height over the floor,
+    so 30 mm of food in a deep and a shallow bowl give the network one level (the measured rim gaps
+    differ: 50 and 20 mm); without it, the measured gap. A scoop where no food was found keeps the
+    default anchor's stored level; the option needs surface heights."""
+    from policies.scene_anchor import ScoopAnchor, level_input
+
+    deep = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.036]), rim_gap_m=0.050, xy=(0.5, 0.5), floor_z_m=0.006)
+    shallow = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.036]), rim_gap_m=0.020, xy=(0.5, 0.5), floor_z_m=0.006)
+    for a in (deep, shallow):
+        ref, level = level_input(a, "surface", 0.062)
+        np.testing.assert_allclose(ref, a.point_m)
+        assert level == pytest.approx(0.032)
+        assert level_input(a, "surface", None)[1] == pytest.approx(a.rim_gap_m)
+        assert level_input(a, "surface", 0.062, found=False)[1] == pytest.approx(a.rim_gap_m)
+    over = ScoopAnchor(point_m=np.array([0.15, -0.30, 0.100]), rim_gap_m=0.0, xy=(0.5, 0.5), floor_z_m=0.006)
+    assert level_input(over, "surface", 0.062)[1] == 0.0  # food higher than such a rim: no negative gap
+    with pytest.raises(ValueError, match="level_rim_over_floor_m needs anchor_z: surface"):
+        BCModelConfig.model_validate({"action": "anchored", "anchor_z": "floor", "level_rim_over_floor_m": 0.062})
+    with pytest.raises(ValueError, match="needs action: anchored"):
+        BCModelConfig.model_validate({"action": "absolute", "level_rim_over_floor_m": 0.062})
+
+    obs = _anchored_obs(np.array([0.7, -1.0, 1.5, 1.4, 1.0, -0.5]))
+    seen: dict[str, list[float]] = {}
+    for name, value in (("measured", None), ("from depth", 0.062)):
+        bc = BCTrainConfig.model_validate({"model": {"action": "anchored", "level_rim_over_floor_m": value}})
+        folder = tmp_path / name.replace(" ", "_")
+        save_policy(folder, _model(bc), REP, bc, ["a"], 20, [0.5, 0.5], {}, {}, default_anchor_m=[0.1, -0.3, 0.007],
+                    default_level_m=0.02)
+        rt = load_runtime(folder)
+        forward, levels = rt.model.bc.forward, seen.setdefault(name, [])
+
+        def spy(*args: Any, _forward: Any = forward, _seen: list[float] = levels) -> Any:
+            _seen.append(float(args[-1][0, -1]))  # the extra inputs' last entry: the level
+            return _forward(*args)
+
+        rt.model.bc.forward = spy  # type: ignore[method-assign]
+        inputs = LearnedPolicy(rt, name).runtime_inputs(obs)
+        for anchor, found in ((deep, True), (shallow, True), (rt.default_anchor, False)):
+            rt.reset(seed=0)
+            rt._anchor, rt.scoop_point_found = anchor, found  # the anchor this scoop measured
+            assert rt.act(t=1.0, **inputs).tip_target is not None
+    np.testing.assert_allclose(seen["measured"], [0.050, 0.020, 0.02], atol=1e-6)
+    np.testing.assert_allclose(seen["from depth"], [0.032, 0.032, 0.02], atol=1e-6)
+
+
 def test_the_lowest_input_remembers_the_dive_in_training_and_at_run_time(tmp_path: Path) -> None:
     """lowest_input: the last extra input is the lowest tip height so far this scoop relative to the
     anchor; in training, each demo's running minimum of its measured tip (never above the newest tip

@@ -159,15 +159,18 @@ class RtdeBackend:
             raise self._lost("the client says it is disconnected")
 
     def status(self) -> UrStatus:
+        """The receive interface's status fields. Each getter reads the newest packet, which may change
+        between two of them: a stop's effects (the program paused, the robot mode) are read before its
+        cause (the safety bits and mode), so that a packet that shows the effect shows the cause too,
+        and a protective stop is never reported as "the control script is not running"."""
         r = self.rtde_r
-        return UrStatus(
-            float(r.getTimestamp()),
-            int(r.getRobotMode()),
-            int(r.getSafetyMode()),
-            int(r.getSafetyStatusBits()),
-            int(r.getRuntimeState()),
-            float(r.getSpeedScaling()),
-        )
+        timestamp = float(r.getTimestamp())
+        speed_scaling = float(r.getSpeedScaling())
+        runtime_state = int(r.getRuntimeState())
+        robot_mode = int(r.getRobotMode())
+        safety_mode = int(r.getSafetyMode())
+        safety_status_bits = int(r.getSafetyStatusBits())
+        return UrStatus(timestamp, robot_mode, safety_mode, safety_status_bits, runtime_state, speed_scaling)
 
     def _lost(self, why: str) -> BackendError:
         self.link_lost = True

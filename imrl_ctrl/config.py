@@ -539,10 +539,14 @@ def _singular(kind: str) -> str:
     return kind[:-1] if kind.endswith("s") else kind
 
 
+#: a config spec with one of these suffixes is a path, never a shipped name
+YAML_SUFFIXES = (".yaml", ".yml")
+
+
 def resolve_path(kind: str, name_or_path: str) -> Path:
     """A shipped config name (``white_circular``) or a path to a YAML file."""
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in YAML_SUFFIXES or p.exists():
         if not p.is_file():
             raise ConfigError(f"{_singular(kind)} file {name_or_path!r} does not exist")
         return p
@@ -559,7 +563,7 @@ def spec_label(name_or_path: str) -> str:
     """How reports name a bowl or food spec: a shipped name as written, a YAML path by its file's
     stem (``configs/probe/bowls/black_circular.yaml`` -> ``black_circular``)."""
     p = Path(name_or_path)
-    return p.stem if p.suffix in (".yaml", ".yml") else name_or_path
+    return p.stem if p.suffix in YAML_SUFFIXES else name_or_path
 
 
 def load(model: type[M], kind: str, name_or_path: str) -> M:

@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from imrl_ctrl.config import CONFIG_ROOT, ConfigError
+from imrl_ctrl.config import CONFIG_ROOT, YAML_SUFFIXES, ConfigError
 
 RUN_DONE = Path("bc") / "policy" / "checkpoint.json"  # what imrl-train writes last: the run is finished
 VIS_DONE = Path("policy") / "checkpoint.json"  # the same for --stage vis
@@ -104,7 +104,7 @@ class SweepConfig(_Strict):
 
 def sweep_config_path(name_or_path: str) -> Path:
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in YAML_SUFFIXES or p.exists():
         return p
     return CONFIG_ROOT / "sweep" / f"{name_or_path}.yaml"
 

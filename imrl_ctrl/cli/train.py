@@ -31,7 +31,7 @@ from typing import Any
 
 import yaml
 
-from imrl_ctrl.config import CONFIG_ROOT, ConfigError, parse_model, read_yaml
+from imrl_ctrl.config import CONFIG_ROOT, YAML_SUFFIXES, ConfigError, parse_model, read_yaml
 from imrl_ctrl.provenance import config_inputs, require_same_inputs, write_inputs
 
 #: --smoke: the whole pipeline, end to end, in a few minutes on this project's 2-core machine
@@ -95,7 +95,7 @@ def _resolve_config_path(stage: str, config: str | None) -> Path:
     if config is None:
         return CONFIG_ROOT / "policy" / ("representation.yaml" if stage == "representation" else "imrl.yaml")
     p = Path(config)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in YAML_SUFFIXES or p.exists():
         return p
     return CONFIG_ROOT / "policy" / f"{config}.yaml"
 
